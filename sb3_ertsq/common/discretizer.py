@@ -1,0 +1,178 @@
+"""discrete(·) of the paper (section 3.1): a uniform grid over a Box, and the wrapper that applies it.
+
+The algorithms need both the continuous state i_t (for the models) and the discrete state s_t = discrete(i_t)
+(for the Q-table). The wrapper therefore keeps both: its observation is ``{"state": i_t, "cell": s_t}``, so the
+pair travels through any VecEnv (``SubprocVecEnv`` workers included) and ``terminal_observation`` carries the
+pair as well. Cells are numbered row-major, first dimension most significant, as
+:class:`gymnasium.wrappers.DiscretizeObservation` numbers them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numba as nb
+import numpy as np
+from gymnasium import spaces
+
+STATE_KEY = "state"
+CELL_KEY = "cell"
+
+
+@nb.njit(cache=True)
+def cell_of(point: np.ndarray, low: np.ndarray, high: np.ndarray, bins: np.ndarray) -> int:
+    """Row-major index of the grid cell holding ``point``; points outside the bounds go to the edge cell."""
+    index = 0
+    for d in range(point.shape[0]):
+        k = int(np.floor((point[d] - low[d]) / (high[d] - low[d]) * bins[d]))
+        if k < 0 or point[d] != point[d]:
+            k = 0
+        elif k >= bins[d]:
+            k = bins[d] - 1
+        index = index * bins[d] + k
+    return index
+
+
+@nb.njit(cache=True)
+def cells_of(points: np.ndarray, low: np.ndarray, high: np.ndarray, bins: np.ndarray, out: np.ndarray) -> None:
+    """``out[k] = cell_of(points[k])`` for a batch ``points`` of shape (n, d)."""
+    for k in range(points.shape[0]):
+        out[k] = cell_of(points[k], low, high, bins)
+
+
+class UniformGrid:
+    """A uniform grid of ``bins[d]`` cells over ``[low[d], high[d]]`` in each dimension d.
+
+    :param bins: number of cells per dimension: one int for all, or one per dimension (each >= 1)
+    :param low: lower bounds, shape (d,), finite
+    :param high: upper bounds, shape (d,), finite and > low
+    """
+
+    def __init__(self, bins: int | Sequence[int] | np.ndarray, low: Sequence[float] | np.ndarray,
+                 high: Sequence[float] | np.ndarray) -> None:
+        low_arr = np.asarray(low, dtype=np.float64).ravel()
+        high_arr = np.asarray(high, dtype=np.float64).ravel()
+        if low_arr.shape != high_arr.shape or low_arr.size == 0:
+            raise ValueError(f"low and high must be non-empty and of the same shape, got {low_arr.shape} and {high_arr.shape}")
+        for d in range(low_arr.size):
+            if not (np.isfinite(low_arr[d]) and np.isfinite(high_arr[d])):
+                raise ValueError(
+                    f"dimension {d} has infinite bounds [{low_arr[d]}, {high_arr[d]}]; "
+                    "give finite bounds explicitly (bounds=(low, high))"
+                )
+            if not high_arr[d] > low_arr[d]:
+                raise ValueError(f"dimension {d}: high ({high_arr[d]}) must be greater than low ({low_arr[d]})")
+        self.low = low_arr
+        self.high = high_arr
+        self.bins = normalize_bins(bins, low_arr.size)
+        self.n_cells = int(np.prod(self.bins))
+        # Cell widths, used to express state variations Δi in grid cells (see docs/paper-notes.md).
+        self.cell_width = (self.high - self.low) / self.bins
+
+    @property
+    def n_dims(self) -> int:
+        return int(self.low.size)
+
+    def cell(self, point: np.ndarray) -> int:
+        return int(cell_of(np.asarray(point, dtype=np.float64).ravel(), self.low, self.high, self.bins))
+
+    def cells(self, points: np.ndarray) -> np.ndarray:
+        points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, self.n_dims)
+        out = np.empty(points.shape[0], dtype=np.int64)
+        cells_of(points, self.low, self.high, self.bins, out)
+        return out
+
+    def cell_bounds(self, cell: int) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corners of ``cell``."""
+        if not 0 <= int(cell) < self.n_cells:
+            raise ValueError(f"cell {cell} is outside [0, {self.n_cells})")
+        index = np.unravel_index(int(cell), tuple(int(b) for b in self.bins))
+        lower = self.low + np.asarray(index) * self.cell_width
+        return lower, lower + self.cell_width
+
+    def same_as(self, other: UniformGrid) -> bool:
+        return (np.array_equal(self.bins, other.bins) and np.array_equal(self.low, other.low)
+                and np.array_equal(self.high, other.high))
+
+    def __repr__(self) -> str:
+        return f"UniformGrid(bins={self.bins.tolist()}, low={self.low.tolist()}, high={self.high.tolist()})"
+
+
+def normalize_bins(bins: int | Sequence[int] | np.ndarray, n_dims: int) -> np.ndarray:
+    """``bins`` as an int64 array of length ``n_dims``; errors name the offending value."""
+    if isinstance(bins, (bool, np.bool_)):
+        raise TypeError(f"bins must be an int or a sequence of ints, got {bins!r}")
+    if isinstance(bins, (int, np.integer)):
+        arr = np.full(n_dims, int(bins), dtype=np.int64)
+    else:
+        try:
+            values = list(bins)
+        except TypeError:
+            raise TypeError(f"bins must be an int or a sequence of ints, got {bins!r}") from None
+        if not all(isinstance(b, (int, np.integer)) and not isinstance(b, (bool, np.bool_)) for b in values):
+            raise TypeError(f"bins must contain ints, got {bins!r}")
+        if len(values) != n_dims:
+            raise ValueError(f"bins has {len(values)} entries but the observation has {n_dims} dimensions")
+        arr = np.asarray(values, dtype=np.int64)
+    if np.any(arr < 1):
+        raise ValueError(f"every bins entry must be >= 1, got {arr.tolist()}")
+    return arr
+
+
+def grid_for_space(space: spaces.Space, bins: int | Sequence[int] | np.ndarray,
+                   bounds: tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray] | None = None) -> UniformGrid:
+    """The grid over a Box ``space``; ``bounds=(low, high)`` overrides the space's (needed for infinite bounds)."""
+    if not isinstance(space, spaces.Box):
+        raise TypeError(f"discretization needs a Box observation space, got {space}")
+    if len(space.shape) != 1:
+        raise ValueError(f"discretization needs a flat Box observation space (shape (d,)), got shape {space.shape}")
+    if bounds is None:
+        low, high = space.low, space.high
+    else:
+        try:
+            low, high = bounds
+        except (TypeError, ValueError):
+            raise TypeError(f"bounds must be a pair (low, high), got {bounds!r}") from None
+        low = np.broadcast_to(np.asarray(low, dtype=np.float64), space.shape)
+        high = np.broadcast_to(np.asarray(high, dtype=np.float64), space.shape)
+    return UniformGrid(bins, low, high)
+
+
+def discretized_space(state_space: spaces.Box, grid: UniformGrid) -> spaces.Dict:
+    """The observation space of a discretized env: ``{"state": Box (float64), "cell": Discrete(n_cells)}``."""
+    state = spaces.Box(low=state_space.low.astype(np.float64), high=state_space.high.astype(np.float64),
+                       shape=state_space.shape, dtype=np.float64)
+    return spaces.Dict({STATE_KEY: state, CELL_KEY: spaces.Discrete(grid.n_cells)})
+
+
+def is_discretized_space(space: spaces.Space) -> bool:
+    return (isinstance(space, spaces.Dict) and set(space.spaces) == {STATE_KEY, CELL_KEY}
+            and isinstance(space[STATE_KEY], spaces.Box) and isinstance(space[CELL_KEY], spaces.Discrete))
+
+
+class DiscretizeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Adds discrete(·) to a Box-observation env: observations become ``{"state": i_t, "cell": s_t}``.
+
+    Matches :class:`gymnasium.wrappers.DiscretizeObservation` in its arguments and errors (``TypeError`` for a
+    non-Box space, ``ValueError`` for infinite bounds), and adds explicit ``bounds`` for spaces with infinite ones
+    (CartPole's velocities). It is picklable and light, so it runs inside ``SubprocVecEnv`` workers.
+
+    :param env: the env to wrap (Box observations of shape (d,))
+    :param bins: cells per dimension, an int or one per dimension
+    :param bounds: optional ``(low, high)`` replacing the space's bounds for the grid
+    """
+
+    def __init__(self, env: gym.Env, bins: int | Sequence[int] = 10,
+                 bounds: tuple[Sequence[float], Sequence[float]] | None = None) -> None:
+        if not isinstance(env.observation_space, spaces.Box):
+            raise TypeError(f"DiscretizeObservation is only compatible with Box observations, got {env.observation_space}")
+        gym.utils.RecordConstructorArgs.__init__(self, bins=bins, bounds=bounds)
+        gym.ObservationWrapper.__init__(self, env)
+        self.grid = grid_for_space(env.observation_space, bins, bounds)
+        self.observation_space = discretized_space(env.observation_space, self.grid)
+
+    def observation(self, observation: Any) -> dict[str, Any]:
+        state = np.asarray(observation, dtype=np.float64).ravel()
+        return {STATE_KEY: state, CELL_KEY: int(cell_of(state, self.grid.low, self.grid.high, self.grid.bins))}
