@@ -50,8 +50,9 @@ class UniformGrid:
     :param high: upper bounds, shape (d,), finite and > low
     """
 
-    def __init__(self, bins: int | Sequence[int] | np.ndarray, low: Sequence[float] | np.ndarray,
-                 high: Sequence[float] | np.ndarray) -> None:
+    def __init__(
+        self, bins: int | Sequence[int] | np.ndarray, low: Sequence[float] | np.ndarray, high: Sequence[float] | np.ndarray
+    ) -> None:
         low_arr = np.asarray(low, dtype=np.float64).ravel()
         high_arr = np.asarray(high, dtype=np.float64).ravel()
         if low_arr.shape != high_arr.shape or low_arr.size == 0:
@@ -93,8 +94,11 @@ class UniformGrid:
         return lower, lower + self.cell_width
 
     def same_as(self, other: UniformGrid) -> bool:
-        return (np.array_equal(self.bins, other.bins) and np.array_equal(self.low, other.low)
-                and np.array_equal(self.high, other.high))
+        return (
+            np.array_equal(self.bins, other.bins)
+            and np.array_equal(self.low, other.low)
+            and np.array_equal(self.high, other.high)
+        )
 
     def __repr__(self) -> str:
         return f"UniformGrid(bins={self.bins.tolist()}, low={self.low.tolist()}, high={self.high.tolist()})"
@@ -121,8 +125,11 @@ def normalize_bins(bins: int | Sequence[int] | np.ndarray, n_dims: int) -> np.nd
     return arr
 
 
-def grid_for_space(space: spaces.Space, bins: int | Sequence[int] | np.ndarray,
-                   bounds: tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray] | None = None) -> UniformGrid:
+def grid_for_space(
+    space: spaces.Space,
+    bins: int | Sequence[int] | np.ndarray,
+    bounds: tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray] | None = None,
+) -> UniformGrid:
     """The grid over a Box ``space``; ``bounds=(low, high)`` overrides the space's (needed for infinite bounds)."""
     if not isinstance(space, spaces.Box):
         raise TypeError(f"discretization needs a Box observation space, got {space}")
@@ -142,14 +149,22 @@ def grid_for_space(space: spaces.Space, bins: int | Sequence[int] | np.ndarray,
 
 def discretized_space(state_space: spaces.Box, grid: UniformGrid) -> spaces.Dict:
     """The observation space of a discretized env: ``{"state": Box (float64), "cell": Discrete(n_cells)}``."""
-    state = spaces.Box(low=state_space.low.astype(np.float64), high=state_space.high.astype(np.float64),
-                       shape=state_space.shape, dtype=np.float64)
+    state = spaces.Box(
+        low=state_space.low.astype(np.float64),
+        high=state_space.high.astype(np.float64),
+        shape=state_space.shape,
+        dtype=np.float64,
+    )
     return spaces.Dict({STATE_KEY: state, CELL_KEY: spaces.Discrete(grid.n_cells)})
 
 
 def is_discretized_space(space: spaces.Space) -> bool:
-    return (isinstance(space, spaces.Dict) and set(space.spaces) == {STATE_KEY, CELL_KEY}
-            and isinstance(space[STATE_KEY], spaces.Box) and isinstance(space[CELL_KEY], spaces.Discrete))
+    return (
+        isinstance(space, spaces.Dict)
+        and set(space.spaces) == {STATE_KEY, CELL_KEY}
+        and isinstance(space[STATE_KEY], spaces.Box)
+        and isinstance(space[CELL_KEY], spaces.Discrete)
+    )
 
 
 class DiscretizeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
@@ -164,8 +179,9 @@ class DiscretizeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorA
     :param bounds: optional ``(low, high)`` replacing the space's bounds for the grid
     """
 
-    def __init__(self, env: gym.Env, bins: int | Sequence[int] = 10,
-                 bounds: tuple[Sequence[float], Sequence[float]] | None = None) -> None:
+    def __init__(
+        self, env: gym.Env, bins: int | Sequence[int] = 10, bounds: tuple[Sequence[float], Sequence[float]] | None = None
+    ) -> None:
         if not isinstance(env.observation_space, spaces.Box):
             raise TypeError(f"DiscretizeObservation is only compatible with Box observations, got {env.observation_space}")
         gym.utils.RecordConstructorArgs.__init__(self, bins=bins, bounds=bounds)

@@ -25,15 +25,18 @@ def _rotl(x: np.uint64, k: int) -> np.uint64:
 @nb.njit(cache=True)
 def next_uint64(state: np.ndarray) -> np.uint64:
     """Advance the xoshiro256** state in place and return 64 random bits."""
-    s = state.view(np.uint64)
-    result = _rotl(s[1] * np.uint64(5), 7) * np.uint64(9)
-    t = s[1] << np.uint64(17)
-    s[2] ^= s[0]
-    s[3] ^= s[1]
-    s[1] ^= s[2]
-    s[0] ^= s[3]
-    s[2] ^= t
-    s[3] = _rotl(s[3], 45)
+    # Words are loaded one by one: a ``state.view(np.uint64)`` is not optimized away behind nested njit calls
+    # and made each draw ~30x slower. int64 <-> uint64 casts keep the bits.
+    s0, s1, s2, s3 = np.uint64(state[0]), np.uint64(state[1]), np.uint64(state[2]), np.uint64(state[3])
+    result = _rotl(s1 * np.uint64(5), 7) * np.uint64(9)
+    t = s1 << np.uint64(17)
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    state[0], state[1], state[2], state[3] = np.int64(s0), np.int64(s1), np.int64(s2), np.int64(s3)
     return result
 
 

@@ -1,0 +1,3 @@
+from sb3_ertsq.q_learning.q_learning import QLearning
+
+__all__ = ["QLearning"]

@@ -1,0 +1,167 @@
+"""Turning whatever env a user passes into a VecEnv with discretized observations ``{"state", "cell"}``.
+
+- a registered id of a built-in env -> its native VecEnv (all copies stepped in compiled code);
+- any other id or a gymnasium env -> ``Monitor`` + :class:`DiscretizeObservation` + ``DummyVecEnv``;
+- a VecEnv of Box observations -> :class:`VecDiscretizeObservation` (in-process); to discretize inside
+  ``SubprocVecEnv`` workers instead, build it with ``make_vec_env(..., wrapper_class=DiscretizeObservation)``;
+- a VecEnv that is already discretized -> used as it is, after checking its grid.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+from sb3_ertsq.common.discretizer import (
+    CELL_KEY,
+    STATE_KEY,
+    DiscretizeObservation,
+    UniformGrid,
+    discretized_space,
+    grid_for_space,
+    is_discretized_space,
+)
+
+Bounds = tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray]
+DEFAULT_BINS = 10
+
+
+class VecDiscretizeObservation(VecEnvWrapper):
+    """Applies discrete(·) to a Box-observation VecEnv in the main process (terminal observations included).
+
+    :param venv: a VecEnv with flat Box observations
+    :param grid: the grid of discrete(·)
+    """
+
+    def __init__(self, venv: VecEnv, grid: UniformGrid) -> None:
+        if not isinstance(venv.observation_space, spaces.Box):
+            raise TypeError(f"VecDiscretizeObservation needs Box observations, got {venv.observation_space}")
+        super().__init__(venv, observation_space=discretized_space(venv.observation_space, grid))
+        self.grid = grid
+
+    def _pair(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        states = np.asarray(obs, dtype=np.float64).reshape(-1, self.grid.n_dims)
+        return {STATE_KEY: states, CELL_KEY: self.grid.cells(states)}
+
+    def reset(self) -> dict[str, np.ndarray]:  # type: ignore[override]
+        return self._pair(self.venv.reset())  # type: ignore[arg-type]
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            terminal = info.get("terminal_observation")
+            if terminal is not None:
+                state = np.asarray(terminal, dtype=np.float64).ravel()
+                info["terminal_observation"] = {STATE_KEY: state, CELL_KEY: self.grid.cell(state)}
+        return self._pair(obs), rewards, dones, infos  # type: ignore[return-value]
+
+
+def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    if not isinstance(action_space, spaces.Discrete):
+        raise TypeError(f"tabular algorithms need a Discrete action space, got {action_space}")
+    if not (isinstance(observation_space, spaces.Box) or is_discretized_space(observation_space)):
+        raise TypeError(
+            "tabular algorithms need a flat Box observation space (or one already discretized by DiscretizeObservation), "
+            f"got {observation_space}"
+        )
+
+
+def _declared_bins(env: gym.Env | VecEnv) -> Any:
+    """The grid an env recommends through a ``default_bins`` attribute, if any."""
+    try:
+        if isinstance(env, VecEnv):
+            return env.get_attr("default_bins", indices=[0])[0]
+        return env.get_wrapper_attr("default_bins")
+    except AttributeError:
+        return None
+
+
+def _vec_env_grid(venv: VecEnv) -> UniformGrid | None:
+    try:
+        grid = venv.get_attr("grid", indices=[0])[0]
+    except AttributeError:
+        grid = getattr(venv, "grid", None)
+    return grid if isinstance(grid, UniformGrid) else None
+
+
+def resolve_grid(
+    space: spaces.Space, bins: int | Sequence[int] | None, bounds: Bounds | None, env: gym.Env | VecEnv | None
+) -> UniformGrid:
+    """The grid for ``space`` from explicit ``bins``, else the env's ``default_bins``, else 10 per dimension."""
+    if bins is None and env is not None:
+        bins = _declared_bins(env)
+    return grid_for_space(space, DEFAULT_BINS if bins is None else bins, bounds)
+
+
+def make_discretized_vec_env(
+    env: str | gym.Env | VecEnv,
+    bins: int | Sequence[int] | None = None,
+    bounds: Bounds | None = None,
+    grid: UniformGrid | None = None,
+    monitor_wrapper: bool = True,
+) -> tuple[VecEnv, UniformGrid]:
+    """A VecEnv with observations ``{"state", "cell"}`` for ``env``, and the grid it uses.
+
+    :param env: a registered env id, a gymnasium env or a VecEnv
+    :param bins: cells per dimension (None: the env's ``default_bins``, else 10)
+    :param bounds: ``(low, high)`` overriding the observation bounds for the grid
+    :param grid: a grid to use as it is (loading and ``set_env``: the model's own grid); excludes bins/bounds
+    :param monitor_wrapper: wrap gymnasium envs in SB3's ``Monitor`` (episode statistics for the logger)
+    """
+    if isinstance(env, str):
+        from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
+
+        if env in NATIVE_VEC_ENVS:
+            single = gym.make(env)
+            if grid is None:
+                grid = resolve_grid(single.observation_space, bins, bounds, single)
+            single.close()
+            return NATIVE_VEC_ENVS[env](n_envs=1, grid=grid), grid
+        env = gym.make(env)
+    if isinstance(env, VecEnv):
+        _check_spaces(env.observation_space, env.action_space)
+        if is_discretized_space(env.observation_space):
+            env_grid = _vec_env_grid(env)
+            wanted = grid
+            if wanted is None and bins is not None:
+                wanted = grid_for_space(env.observation_space[STATE_KEY], bins, bounds)  # type: ignore[index]
+            if env_grid is None:
+                if wanted is None:
+                    raise ValueError(
+                        "this VecEnv is discretized but does not expose its grid; pass the env undiscretized "
+                        "or build it with sb3_ertsq's DiscretizeObservation"
+                    )
+                env_grid = wanted
+            if wanted is not None and not wanted.same_as(env_grid):
+                raise ValueError(f"the env discretizes with {env_grid}, but the model uses {wanted}")
+            return env, env_grid
+        if grid is None:
+            grid = resolve_grid(env.observation_space, bins, bounds, env)
+        return VecDiscretizeObservation(env, grid), grid
+    if not isinstance(env, gym.Env):
+        raise TypeError(f"env must be an env id, a gymnasium.Env or a VecEnv, got {type(env).__name__}: {env!r}")
+    _check_spaces(env.observation_space, env.action_space)
+    if is_discretized_space(env.observation_space):
+        raise TypeError("pass the env undiscretized: the model applies its own DiscretizeObservation")
+    if grid is None:
+        grid = resolve_grid(env.observation_space, bins, bounds, env)
+    if monitor_wrapper and not _is_monitored(env):
+        env = Monitor(env)
+    wrapped = DiscretizeObservation(env, bins=grid.bins.tolist(), bounds=(grid.low.tolist(), grid.high.tolist()))
+    return DummyVecEnv([lambda: wrapped]), grid
+
+
+def _is_monitored(env: gym.Env) -> bool:
+    current: Any = env
+    while isinstance(current, gym.Wrapper):
+        if isinstance(current, Monitor):
+            return True
+        current = current.env
+    return False

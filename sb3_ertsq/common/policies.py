@@ -1,0 +1,129 @@
+"""The tabular policy: a Q-table over the cells of discrete(·), acting greedily (or ε-greedily while learning).
+
+Learned arrays are registered as torch buffers (sharing memory with the numpy views the compiled kernels update),
+so SB3's ``save``/``load`` and ``get_parameters``/``set_parameters`` restore them bit-exactly, as arrays — never
+pickled objects.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid, cells_of
+
+
+class ArrayBank(th.nn.Module):
+    """Named numpy arrays kept as torch buffers: saved by SB3 as state dicts and loaded in place."""
+
+    def add(self, name: str, array: np.ndarray) -> np.ndarray:
+        """Register ``array`` (copied once, C-contiguous) and return the numpy view kernels should use."""
+        self.register_buffer(name, th.from_numpy(np.ascontiguousarray(array).copy()))
+        return self.view(name)
+
+    def view(self, name: str) -> np.ndarray:
+        tensor = getattr(self, name)
+        assert isinstance(tensor, th.Tensor)
+        return tensor.numpy()
+
+    def views(self) -> dict[str, np.ndarray]:
+        return {name: buffer.numpy() for name, buffer in self.named_buffers()}
+
+
+class TabularPolicy(BasePolicy):
+    """Greedy policy over a Q-table ``q_table[cell, action]`` (float64, shape (n_cells, n_actions)).
+
+    :param observation_space: the discretized space ``{"state": Box, "cell": Discrete(n_cells)}``
+    :param action_space: a ``Discrete`` action space
+    :param grid_bins: cells per state dimension of discrete(·)
+    :param grid_low: lower grid bounds per state dimension
+    :param grid_high: upper grid bounds per state dimension
+    :param initial_q_value: the value every Q(s, a) starts from
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Discrete,
+        grid_bins: list[int],
+        grid_low: list[float],
+        grid_high: list[float],
+        initial_q_value: float = 0.0,
+    ) -> None:
+        super().__init__(observation_space, action_space)
+        self.grid = UniformGrid(grid_bins, grid_low, grid_high)
+        self.initial_q_value = float(initial_q_value)
+        self.n_actions = int(action_space.n)
+        self.arrays = ArrayBank()
+        self.q_table = self.arrays.add("q_table", np.full((self.grid.n_cells, self.n_actions), self.initial_q_value))
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            grid_bins=self.grid.bins.tolist(),
+            grid_low=self.grid.low.tolist(),
+            grid_high=self.grid.high.tolist(),
+            initial_q_value=self.initial_q_value,
+        )
+        return data
+
+    def observation_cells(self, observation: np.ndarray | dict[str, np.ndarray]) -> tuple[np.ndarray, bool]:
+        """The cells s = discrete(i) of a single or batched observation, and whether it was batched.
+
+        Accepts the continuous state i (shape (d,) or (n, d)) or the discretized pair ``{"state", "cell"}``.
+        """
+        d = self.grid.n_dims
+        if isinstance(observation, dict):
+            if CELL_KEY in observation:
+                cells = np.asarray(observation[CELL_KEY])
+                if not np.issubdtype(cells.dtype, np.integer) or cells.ndim > 1:
+                    raise ValueError(f"observation['cell'] must be an int or a 1-D int array, got {cells!r}")
+                if np.any((cells < 0) | (cells >= self.grid.n_cells)):
+                    raise ValueError(f"observation['cell'] must lie in [0, {self.grid.n_cells}), got {cells}")
+                return cells.reshape(-1).astype(np.int64), cells.ndim == 1
+            if STATE_KEY not in observation:
+                raise ValueError(
+                    f"a dict observation needs the keys '{STATE_KEY}' and/or '{CELL_KEY}', got {list(observation)}"
+                )
+            observation = observation[STATE_KEY]
+        points = np.asarray(observation, dtype=np.float64)
+        if points.shape == (d,):
+            batched = False
+        elif points.ndim == 2 and points.shape[1] == d:
+            batched = True
+        else:
+            raise ValueError(f"expected an observation of shape ({d},) or (n, {d}), got shape {points.shape}")
+        if not np.all(np.isfinite(points)):
+            raise ValueError(f"observation contains non-finite values: {points}")
+        points = np.ascontiguousarray(points.reshape(-1, d))
+        cells = np.empty(points.shape[0], dtype=np.int64)
+        cells_of(points, self.grid.low, self.grid.high, self.grid.bins, cells)
+        return cells, batched
+
+    def greedy_actions(self, cells: np.ndarray) -> np.ndarray:
+        """argmax_a Q(s, a) per cell; ties go to the lowest action (deterministic)."""
+        return np.argmax(self.q_table[cells], axis=1).astype(np.int64)
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        cells, batched = self.observation_cells(observation)
+        actions = self.greedy_actions(cells)
+        return (actions if batched else actions.reshape(())), state
+
+    def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:
+        cells, _ = self.observation_cells(
+            {CELL_KEY: observation.cpu().numpy().astype(np.int64)} if isinstance(observation, th.Tensor) else observation
+        )
+        return th.from_numpy(self.greedy_actions(cells))
+
+    def forward(self, observation: Any, deterministic: bool = False) -> th.Tensor:
+        return self._predict(observation, deterministic)

@@ -1,0 +1,490 @@
+"""The base class shared by every algorithm of the package: a tabular Q-function over discrete(·) behind SB3's API.
+
+It owns what all the paper's methods share (Algorithm 2, steps 1-6): acting ε-greedily on s_t = discrete(i_t),
+stepping the env, the Q-learning update of eq. 3, the SB3 plumbing (callbacks on every env step, Monitor statistics,
+logger, progress bar) and safe persistence (atomic ``save``; ``load`` refuses damaged files). A subclass adds its
+model and planning by contributing arrays and one compiled per-step kernel (see :meth:`_step_kernel`).
+"""
+
+from __future__ import annotations
+
+import functools
+import io
+import os
+import pathlib
+import sys
+import tempfile
+import time
+import warnings
+import zipfile
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar, TypeVar
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.utils import safe_mean
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid
+from sb3_ertsq.common.env_util import Bounds, make_discretized_vec_env
+from sb3_ertsq.common.kernels import (
+    N_STATS,
+    STAT_PLANNING_TD,
+    STAT_PLANNING_UPDATES,
+    STAT_REAL_TD,
+    STAT_REAL_UPDATES,
+    epsilon_greedy,
+)
+from sb3_ertsq.common.policies import ArrayBank, TabularPolicy
+from sb3_ertsq.common.rng import RNG_STATE_SIZE, seed_state
+from sb3_ertsq.common.transitions import TransitionSource, VecEnvTransitions
+from sb3_ertsq.common.validation import check_real
+
+SelfTabularAlgorithm = TypeVar("SelfTabularAlgorithm", bound="TabularAlgorithm")
+
+# Errors raised while reading a damaged or truncated model file.
+_READ_ERRORS = (
+    zipfile.BadZipFile,
+    EOFError,
+    KeyError,
+    ValueError,
+    RuntimeError,
+    TypeError,
+    OSError,
+    AttributeError,
+    IndexError,
+    UnicodeDecodeError,
+)
+
+
+class DamagedModelFileError(ValueError):
+    """A model file that is truncated, corrupted, or holds arrays that break the model's invariants."""
+
+
+class TabularAlgorithm(BaseAlgorithm):
+    """Base of the tabular algorithms: ε-greedy Q-learning (eq. 3) on discrete(·), plus a subclass's planning.
+
+    :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may be passed first
+        instead, as in ``QLearning("MazeEnv-v0")``
+    :param env: the env id, gymnasium env or VecEnv to learn from
+    :param learning_rate: β of eq. 3, in (0, 1]
+    :param gamma: γ of eq. 3, in [0, 1]
+    :param exploration_rate: ε of ε-greedy, in [0, 1]
+    :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
+    :param bounds: ``(low, high)`` of the grid, overriding the observation bounds (needed for infinite ones)
+    :param initial_q_value: the value every Q(s, a) starts from
+    :param stats_window_size: episodes averaged for ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
+    :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
+    :param policy_kwargs: extra arguments for the policy
+    :param verbose: 0 silent, 1 training information, 2 debug
+    :param seed: seed of every random draw (the model's own PRNG, the env and the action space)
+    :param device: kept for SB3 compatibility; tables live on the CPU
+    :param _init_setup_model: whether to build the tables at construction (False when loading)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[TabularPolicy]]] = {"TabularPolicy": TabularPolicy}  # type: ignore[assignment]
+    policy: TabularPolicy
+    learner_state: ArrayBank
+
+    def __init__(
+        self,
+        policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float = 0.1,
+        gamma: float = 0.99,
+        exploration_rate: float = 0.1,
+        bins: int | Sequence[int] | None = None,
+        bounds: Bounds | None = None,
+        initial_q_value: float = 0.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        # The env may come first: QLearning("MazeEnv-v0"), as with the design card's ERTSQ("MazeEnv-v0").
+        if env is None and not isinstance(policy, type) and not (isinstance(policy, str) and policy in self.policy_aliases):
+            policy, env = "TabularPolicy", policy  # type: ignore[assignment]
+        if isinstance(policy, str) and policy not in self.policy_aliases:
+            raise ValueError(f"unknown policy {policy!r}; {type(self).__name__} supports {list(self.policy_aliases)}")
+        if str(device) not in ("auto", "cpu"):
+            warnings.warn(f"{type(self).__name__} keeps its tables on the CPU; device={device!r} is ignored", stacklevel=2)
+        self.gamma = check_real("gamma", gamma, 0.0, 1.0)
+        self.exploration_rate = check_real("exploration_rate", exploration_rate, 0.0, 1.0)
+        learning_rate = check_real("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
+        self.initial_q_value = check_real("initial_q_value", initial_q_value, -np.inf, np.inf, True, True)
+        self.bins = bins
+        self.bounds = bounds
+        self.algorithm_name = type(self).__name__
+        grid: UniformGrid | None = None
+        if env is not None:
+            env, grid = make_discretized_vec_env(env, bins=bins, bounds=bounds)  # type: ignore[arg-type]
+        super().__init__(
+            policy=policy,  # type: ignore[arg-type]
+            env=env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device="cpu",
+            support_multi_env=True,
+            monitor_wrapper=False,
+            seed=seed,
+            supported_action_spaces=(gym.spaces.Discrete,),
+        )
+        if grid is not None:
+            self._set_grid(grid)
+        self._transient_reset()
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ set-up
+    def _set_grid(self, grid: UniformGrid) -> None:
+        # Plain lists of Python ints/floats: saved in the model file's JSON exactly, never pickled.
+        self._grid_bins = [int(b) for b in grid.bins]
+        self._grid_low = [float(x) for x in grid.low]
+        self._grid_high = [float(x) for x in grid.high]
+
+    @property
+    def grid(self) -> UniformGrid:
+        """The grid of discrete(·) this model's Q-table is indexed by."""
+        return UniformGrid(self._grid_bins, self._grid_low, self._grid_high)
+
+    def _transient_reset(self) -> None:
+        self._views: dict[str, np.ndarray] = {}
+        self._source: TransitionSource | None = None
+        self._source_env: VecEnv | None = None
+
+    def _setup_model(self) -> None:
+        if not hasattr(self, "_grid_bins"):
+            raise ValueError(f"{type(self).__name__} needs an env to size its tables (pass env=...)")
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space,
+            self.action_space,
+            grid_bins=self._grid_bins,
+            grid_low=self._grid_low,
+            grid_high=self._grid_high,
+            initial_q_value=self.initial_q_value,
+            **self.policy_kwargs,
+        )
+        self.learner_state = ArrayBank()
+        self.learner_state.add("rng_state", seed_state(self.seed))
+        self.learner_state.add("stats", np.zeros(N_STATS))
+        self._setup_learner_state()
+        self._transient_reset()
+        self._predict_rng = np.random.default_rng(self.seed)
+
+    def _setup_learner_state(self) -> None:
+        """Register the subclass's model / replay arrays on ``self.learner_state``."""
+
+    @property
+    def n_actions(self) -> int:
+        return int(self.action_space.n)  # type: ignore[attr-defined]
+
+    @property
+    def q_table(self) -> np.ndarray:
+        """Q(s, a), shape (n_cells, n_actions); a live view of the policy's buffer."""
+        return self.policy.q_table
+
+    def _array(self, name: str) -> np.ndarray:
+        return self.learner_state.view(name)
+
+    # ------------------------------------------------------------------ the per-step kernel
+    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
+        """The compiled step of this algorithm and its arguments after the common ones.
+
+        The kernel is called once per env step as ``kernel(q, rng, stats, state, cell, actions, next_state, next_cell,
+        reset_state, reset_cell, rewards, terminated, *extra)``: it learns from the transition, plans, advances
+        i_t to the reset observation and writes the next ε-greedy actions into ``actions``.
+        """
+        raise NotImplementedError
+
+    def _bind_kernel(
+        self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
+    ) -> Callable[[], None]:
+        kernel, extra = self._step_kernel()
+        common = (
+            self.policy.q_table,
+            self._array("rng_state"),
+            self._array("stats"),
+            state,
+            cell,
+            actions,
+            source.next_state,
+            source.next_cell,
+            source.reset_state,
+            source.reset_cell,
+            source.rewards,
+            source.terminated,
+        )
+        # functools.partial keeps the per-step call in C: one dispatch into the compiled kernel.
+        return functools.partial(kernel, *common, *extra)
+
+    def _transition_source(self) -> TransitionSource:
+        assert self.env is not None
+        if self._source is None or self._source_env is not self.env:
+            self._source = self.env if isinstance(self.env, TransitionSource) else VecEnvTransitions(self.env)
+            self._source_env = self.env
+        return self._source
+
+    # ------------------------------------------------------------------ learning
+    def learn(
+        self: SelfTabularAlgorithm,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int | None = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfTabularAlgorithm:
+        """Learn for ``total_timesteps`` env steps (summed over env copies); ``callback`` runs on every VecEnv step.
+
+        :param total_timesteps: the number of env steps to learn for
+        :param callback: an SB3 callback, a list of them, or None
+        :param log_interval: dump the logs every ``log_interval`` episodes (None: never)
+        :param tb_log_name: the TensorBoard run name (default: the algorithm's class name)
+        :param reset_num_timesteps: start the step counter (and the env) afresh
+        :param progress_bar: show a tqdm/rich progress bar
+        """
+        if self.env is None:
+            raise ValueError(f"{type(self).__name__} has no env: pass one at construction, to load(), or set_env()")
+        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)) or total_timesteps < 0:
+            raise ValueError(f"total_timesteps must be a non-negative int, got {total_timesteps!r}")
+        total_timesteps, callback = self._setup_learn(
+            int(total_timesteps), callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        source = self._transition_source()
+        assert isinstance(self._last_obs, dict)
+        state = np.array(self._last_obs[STATE_KEY], dtype=np.float64).reshape(source.n_envs, source.n_dims)
+        cell = np.array(self._last_obs[CELL_KEY], dtype=np.int64).reshape(source.n_envs)
+        actions = np.zeros(source.n_envs, dtype=np.int64)
+        epsilon_greedy(self.policy.q_table, cell, self.exploration_rate, self._array("rng_state"), actions)
+        learn_step = self._bind_kernel(source, state, cell, actions)
+        infos = source.infos
+        callback.update_locals(
+            {
+                "self": self,
+                "actions": actions,
+                "rewards": source.rewards,
+                "dones": source.dones,
+                "infos": infos,
+                "callback": callback,
+                "log_interval": log_interval,
+            }
+        )
+        self._learn_loop(total_timesteps, source, learn_step, actions, callback, log_interval)
+        self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}  # type: ignore[assignment]
+        callback.on_training_end()
+        return self
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        """SB3's callback set-up, plus the default logging callbacks whenever the logger writes somewhere.
+
+        See :func:`sb3_ertsq.callbacks.attach_default_callbacks` (it also swaps SB3's progress bar, which updates
+        tqdm on every call, for one that updates every 1000 calls).
+        """
+        from sb3_ertsq.callbacks import attach_default_callbacks
+
+        return super()._init_callback(attach_default_callbacks(self, callback, progress_bar), progress_bar=False)
+
+    def _learn_loop(
+        self,
+        total_timesteps: int,
+        source: TransitionSource,
+        learn_step: Callable[[], None],
+        actions: np.ndarray,
+        callback: BaseCallback,
+        log_interval: int | None,
+    ) -> None:
+        # The hot loop: one env step, one compiled learning step, one callback call per VecEnv step.
+        n_envs = source.n_envs
+        step_transitions = source.step_transitions
+        on_step = callback.on_step
+        infos = source.infos
+        while self.num_timesteps < total_timesteps:
+            n_done = step_transitions(actions)
+            self.num_timesteps += n_envs
+            learn_step()
+            if source.infos is not infos:
+                infos = source.infos
+                callback.update_locals({"infos": infos})
+            if n_done:
+                self._on_episodes_end(source, n_done, log_interval)
+            if not on_step():
+                break
+
+    def _on_episodes_end(self, source: TransitionSource, n_done: int, log_interval: int | None) -> None:
+        self._update_info_buffer(source.infos, source.dones)
+        before = self._episode_num
+        self._episode_num += n_done
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+        if log_interval is not None and before // log_interval != self._episode_num // log_interval:
+            self.dump_logs()
+
+    def dump_logs(self) -> None:
+        """Write the episode statistics, speed and mean real TD error to the logger."""
+        assert self.ep_info_buffer is not None
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        if len(self.ep_info_buffer) > 0 and len(self.ep_info_buffer[0]) > 0:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer]))
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        stats = self._array("stats")
+        if stats[STAT_REAL_UPDATES] > 0:
+            self.logger.record("train/td_error", stats[STAT_REAL_TD] / stats[STAT_REAL_UPDATES])
+            stats[STAT_REAL_TD] = stats[STAT_REAL_UPDATES] = 0.0
+        self.logger.record("train/learning_rate", self.learning_rate)
+        self.logger.dump(step=self.num_timesteps)
+
+    def planning_statistics(self, reset: bool = True) -> tuple[int, float]:
+        """Planning (or replay) updates since the last call, and their mean |TD error| (NaN when none)."""
+        stats = self._array("stats")
+        updates = int(stats[STAT_PLANNING_UPDATES])
+        mean_td = stats[STAT_PLANNING_TD] / updates if updates else float("nan")
+        if reset:
+            stats[STAT_PLANNING_TD] = stats[STAT_PLANNING_UPDATES] = 0.0
+        return updates, float(mean_td)
+
+    # ------------------------------------------------------------------ acting
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Greedy actions for continuous states (shape (d,) or (n, d)) or discretized pairs; ε-greedy unless deterministic."""
+        actions, state = self.policy.predict(observation, state, episode_start, deterministic=True)
+        if not deterministic and self.exploration_rate > 0.0:
+            explore = self._predict_rng.random(actions.shape) < self.exploration_rate
+            actions = np.where(explore, self._predict_rng.integers(self.n_actions, size=actions.shape), actions)
+        return actions, state
+
+    # ------------------------------------------------------------------ env handling
+    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:  # type: ignore[override]
+        """Use ``env`` from now on; it is discretized with this model's grid (a discretized VecEnv must match it)."""
+        venv, _ = make_discretized_vec_env(env, grid=self.grid)
+        super().set_env(venv, force_reset=force_reset)
+        self._transient_reset()
+
+    # ------------------------------------------------------------------ persistence
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "_views",
+            "_source",
+            "_source_env",
+            "_predict_rng",
+            "_last_obs",
+            "_last_original_obs",
+            "_last_episode_starts",
+            "lr_schedule",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "learner_state"], []
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude: Any = None, include: Any = None) -> None:
+        """Save to a zip file atomically: written to a temporary file beside it, then renamed over it."""
+        if isinstance(path, io.BufferedIOBase):
+            super().save(path, exclude=exclude, include=include)
+            return
+        target = pathlib.Path(path)
+        if target.suffix == "":
+            target = target.with_suffix(".zip")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+        try:
+            with os.fdopen(fd, "wb") as handle:
+                super().save(handle, exclude=exclude, include=include)  # type: ignore[arg-type]
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(tmp_name, target)
+        except BaseException:
+            pathlib.Path(tmp_name).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfTabularAlgorithm],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | str | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfTabularAlgorithm:
+        """Load a model saved by ``save``; a truncated, corrupted or foreign file raises :class:`DamagedModelFileError`."""
+        if isinstance(path, (str, pathlib.Path)):
+            path = pathlib.Path(path)
+            if not path.exists() and path.suffix == "":
+                path = path.with_suffix(".zip")
+            if not path.exists():
+                raise FileNotFoundError(f"no model file at {path}")
+            raw = path.read_bytes()
+        else:
+            raw = path.read()
+        try:
+            data, _, _ = load_from_zip_file(io.BytesIO(raw), device="cpu", custom_objects=custom_objects)
+        except _READ_ERRORS as error:
+            raise DamagedModelFileError(f"{path} is not a readable model file (truncated or corrupted): {error}") from error
+        if not isinstance(data, dict) or data.get("algorithm_name") != cls.__name__:
+            found = data.get("algorithm_name") if isinstance(data, dict) else None
+            raise DamagedModelFileError(f"{path} does not hold a {cls.__name__} model (it holds {found!r})")
+        try:
+            grid = UniformGrid(data["_grid_bins"], data["_grid_low"], data["_grid_high"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise DamagedModelFileError(f"{path} has no valid discretization grid: {error}") from error
+        if env is not None:
+            env, _ = make_discretized_vec_env(env, grid=grid)  # type: ignore[arg-type]
+        try:
+            model = super().load(
+                io.BytesIO(raw),
+                env=env,
+                device="cpu",
+                custom_objects=custom_objects,  # type: ignore[arg-type]
+                print_system_info=print_system_info,
+                force_reset=force_reset,
+                **kwargs,
+            )
+        except _READ_ERRORS as error:
+            raise DamagedModelFileError(f"{path} could not be loaded (damaged or inconsistent): {error}") from error
+        model._check_loaded_arrays(str(path))
+        return model
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device="cpu")
+        self._check_loaded_arrays("the given parameters")
+
+    def _check_loaded_arrays(self, origin: str) -> None:
+        """Refuse arrays that break the model's invariants (a damaged file must not load half-way)."""
+        q = self.policy.q_table
+        problems = []
+        if not np.all(np.isfinite(q)):
+            problems.append("the Q-table holds non-finite values")
+        rng = self._array("rng_state")
+        if rng.shape != (RNG_STATE_SIZE,) or not np.any(rng):
+            problems.append("the PRNG state is invalid")
+        problems.extend(self._learner_state_problems())
+        if problems:
+            raise DamagedModelFileError(f"{origin}: {'; '.join(problems)}")
+
+    def _learner_state_problems(self) -> list[str]:
+        """Invariant violations in the subclass's arrays (empty when sound)."""
+        return []

@@ -1,0 +1,38 @@
+"""Argument checks shared by the algorithms: errors name the parameter, the value and what is allowed."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def check_real(name: str, value: Any, low: float, high: float, low_open: bool = False, high_open: bool = False) -> float:
+    """``value`` as a float within the interval; ``TypeError`` for non-numbers, ``ValueError`` outside it."""
+    if isinstance(value, bool) or (not isinstance(value, (int, float)) and not hasattr(value, "__float__")):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    number = float(value)
+    too_low = number <= low if low_open else number < low
+    too_high = number >= high if high_open else number > high
+    if math.isnan(number) or too_low or too_high:
+        interval = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        raise ValueError(f"{name} must lie in {interval}, got {value!r}")
+    return number
+
+
+def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
+    """``value`` as an int >= low (and <= high); bools and floats are refused."""
+    if isinstance(value, bool) or (
+        not isinstance(value, int) and not (hasattr(value, "__index__") and not isinstance(value, float))
+    ):
+        raise TypeError(f"{name} must be an int, got {value!r}")
+    number = int(value)
+    if number < low or (high is not None and number > high):
+        allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    return number
+
+
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+    return value

@@ -1,0 +1,105 @@
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+import numba as nb
+import numpy as np
+import torch as th
+from stable_baselines3.common.type_aliases import GymEnv
+
+from sb3_ertsq.common.env_util import Bounds
+from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates
+from sb3_ertsq.common.policies import TabularPolicy
+from sb3_ertsq.common.tabular import TabularAlgorithm
+
+SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
+
+
+@nb.njit(cache=True)
+def q_learning_step(
+    q: np.ndarray,
+    rng: np.ndarray,
+    stats: np.ndarray,
+    state: np.ndarray,
+    cell: np.ndarray,
+    actions: np.ndarray,
+    next_state: np.ndarray,
+    next_cell: np.ndarray,
+    reset_state: np.ndarray,
+    reset_cell: np.ndarray,
+    rewards: np.ndarray,
+    terminated: np.ndarray,
+    learning_rate: float,
+    gamma: float,
+    exploration_rate: float,
+) -> None:
+    # eq. 3 on the real transition (Algorithm 2, step 6)
+    real_updates(q, cell, actions, rewards, next_cell, terminated, learning_rate, gamma, stats)
+    advance(state, cell, reset_state, reset_cell)
+    # Algorithm 2, step 2: the next action
+    epsilon_greedy(q, cell, exploration_rate, rng, actions)
+
+
+class QLearning(TabularAlgorithm):
+    """Tabular Q-learning (Watkins & Dayan 1992) on a uniform grid discrete(·) — the paper's eq. 3 baseline.
+
+    Q(s_t, a_t) <- (1 - β) Q(s_t, a_t) + β (r + γ max_a' Q(s_{t+1}, a')), acting ε-greedily with a fixed ε.
+    The defaults are generic; the paper's settings per env (Tables I and III) are in
+    ``scripts/hyperparams/qlearning.yml``.
+
+    :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
+    :param env: the env id, gymnasium env or VecEnv to learn from
+    :param learning_rate: β, in (0, 1]
+    :param gamma: γ, in [0, 1]
+    :param exploration_rate: ε, in [0, 1]
+    :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
+    :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
+    :param initial_q_value: the value every Q(s, a) starts from
+    :param stats_window_size: episodes averaged for the rollout statistics
+    :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
+    :param policy_kwargs: extra arguments for the policy
+    :param verbose: 0 silent, 1 training information, 2 debug
+    :param seed: seed of every random draw
+    :param device: kept for SB3 compatibility; tables live on the CPU
+    :param _init_setup_model: whether to build the tables at construction (False when loading)
+    """
+
+    def __init__(
+        self,
+        policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
+        env: GymEnv | str | None = None,
+        learning_rate: float = 0.1,
+        gamma: float = 0.99,
+        exploration_rate: float = 0.1,
+        bins: int | Sequence[int] | None = None,
+        bounds: Bounds | None = None,
+        initial_q_value: float = 0.0,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            gamma=gamma,
+            exploration_rate=exploration_rate,
+            bins=bins,
+            bounds=bounds,
+            initial_q_value=initial_q_value,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=_init_setup_model,
+        )
+
+    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
+        return q_learning_step, (float(self.learning_rate), self.gamma, self.exploration_rate)  # type: ignore[arg-type]

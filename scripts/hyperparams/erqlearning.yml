@@ -1,0 +1,23 @@
+# Q-learning with experience replay, ref. [18]; replacement: time | reward.
+# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
+
+MountainCarEnv-v0:
+  n_timesteps: 300000
+  learning_rate: 0.7
+  gamma: 0.8
+  exploration_rate: 0.05
+  bins: [40, 40]
+  planning_steps: 5
+  buffer_size: 10_000
+  replacement: time
+
+MazeEnv-v0:
+  n_timesteps: 1000000
+  learning_rate: 0.9
+  gamma: 0.85
+  exploration_rate: 0.3
+  bins: [60, 60]
+  planning_steps: 15
+  buffer_size: 10_000
+  replacement: time
