@@ -42,7 +42,7 @@ MOUNTAIN_CAR_GRAVITY = 0.0025
 MOUNTAIN_CAR_GOAL = 0.5
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def mountain_car_step(state: np.ndarray, action: int) -> tuple[float, bool]:
     """One step of eq. 18 on ``state = (x, v)`` in place; returns ``(reward, terminated)``."""
     x = state[0]
@@ -104,7 +104,7 @@ MAZE_REWARD_COLLISION = -100.0
 MAZE_REWARD_STEP = -0.00001
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def maze_blocked(x0: float, y0: float, x1: float, y1: float) -> bool:
     """Whether the move from (x0, y0) to (x1, y1) ends outside the walls or its segment enters an obstacle."""
     if x1 < MAZE_LOW[0] or x1 > MAZE_HIGH[0] or y1 < MAZE_LOW[1] or y1 > MAZE_HIGH[1]:
@@ -127,7 +127,7 @@ def maze_blocked(x0: float, y0: float, x1: float, y1: float) -> bool:
     return False
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def maze_step(state: np.ndarray, action: int) -> tuple[float, bool]:
     """One move of section 4.2 on ``state = (x, y)`` in place; returns ``(reward, terminated)``."""
     x1 = state[0] + MAZE_MOVES[action, 0]
@@ -175,7 +175,7 @@ def workspace_views(ints: np.ndarray, floats: np.ndarray) -> tuple[np.ndarray, .
     )
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _start(kind: int, state: np.ndarray, rng: np.ndarray, corner: int) -> None:
     """Put ``state`` at the start of an episode; the maze draws its corner from ``rng`` unless ``corner >= 0``."""
     if kind == MAZE:
@@ -188,7 +188,7 @@ def _start(kind: int, state: np.ndarray, rng: np.ndarray, corner: int) -> None:
         state[1] = MOUNTAIN_CAR_START[1]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def vec_reset(corners: np.ndarray, ints: np.ndarray, floats: np.ndarray) -> None:
     """Start a new episode in every copy k, at ``corners[k]`` or (if < 0) where the env draws it from its rng."""
     bins, next_cell, reset_cell, length, _, rng, low, high, states, _, ret, _ = workspace_views(ints, floats)
@@ -202,7 +202,7 @@ def vec_reset(corners: np.ndarray, ints: np.ndarray, floats: np.ndarray) -> None
         next_cell[k] = reset_cell[k] = cell_of(state, low, high, bins)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def vec_step(actions: np.ndarray, ints: np.ndarray, floats: np.ndarray, flags: np.ndarray) -> int:
     """Step every copy, keep Monitor's episode statistics, auto-reset ended copies; returns how many episodes ended.
 

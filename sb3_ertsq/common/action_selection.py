@@ -52,31 +52,56 @@ def select_action(
     :param leaf_count: C_Node(i)
     :param lam: λ, weight of the exploration term
     :param nu: ν, the stand-in for C_Node(i,a) = 0
-    :param rng: PRNG state (int64[4]), drawn from only when several actions tie
+    :param rng: PRNG state (int64[4]), drawn from only when actions tie
     """
-    n_actions = delta_q.shape[0]
     log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
     best, n_best, chosen = -math.inf, 0, -1
-    for a in range(n_actions):
+    for a in range(delta_q.shape[0]):
         score = action_score(delta_q[a], leaf_action_counts[a], log_count, lam, nu)
         if score > best:
             best, n_best, chosen = score, 1, a
         elif score == best:
+            # a uniform choice among the tied actions (reservoir sampling: the k-th replaces with probability 1/k)
             n_best += 1
+            if randint(rng, n_best) == 0:
+                chosen = a
     if n_best == 0:
         # every score NaN: no preference
-        chosen = randint(rng, n_actions)
-    elif n_best > 1:
-        # uniform among the tied actions: the pick-th of them
-        pick = randint(rng, n_best)
-        for a in range(chosen, n_actions):
-            if action_score(delta_q[a], leaf_action_counts[a], log_count, lam, nu) == best:
-                if pick == 0:
-                    chosen = a
-                    break
-                pick -= 1
+        chosen = randint(rng, delta_q.shape[0])
     # every array used last here, in one block: numba then drops the reference counting of the arguments
     _ = delta_q.size + leaf_action_counts.size + rng.size
+    return chosen
+
+
+@nb.njit(cache=True, error_model="numpy")
+def select_action_row(
+    delta_q: np.ndarray,
+    counts: np.ndarray,
+    row: int,
+    first_col: int,
+    leaf_count: float,
+    lam: float,
+    nu: float,
+    rng: np.ndarray,
+) -> int:
+    """:func:`select_action` reading C_Node(i,a) in place at ``counts[row, first_col + a]``, without an array view.
+
+    With the tree model: ``select_action_row(dq, node_int, leaf, PLAN_COUNT_A, node_int[leaf, PLAN_COUNT], ...)``.
+    The same draws as :func:`select_action` on the same counts.
+    """
+    log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
+    best, n_best, chosen = -math.inf, 0, -1
+    for a in range(delta_q.shape[0]):
+        score = action_score(delta_q[a], counts[row, first_col + a], log_count, lam, nu)
+        if score > best:
+            best, n_best, chosen = score, 1, a
+        elif score == best:
+            n_best += 1
+            if randint(rng, n_best) == 0:
+                chosen = a
+    if n_best == 0:
+        chosen = randint(rng, delta_q.shape[0])
+    _ = delta_q.size + counts.size + rng.size
     return chosen
 
 

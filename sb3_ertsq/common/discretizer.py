@@ -21,7 +21,7 @@ STATE_KEY = "state"
 CELL_KEY = "cell"
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def cell_of(point: np.ndarray, low: np.ndarray, high: np.ndarray, bins: np.ndarray) -> int:
     """Row-major index of the grid cell holding ``point``; points outside the bounds go to the edge cell."""
     index = 0
@@ -35,7 +35,7 @@ def cell_of(point: np.ndarray, low: np.ndarray, high: np.ndarray, bins: np.ndarr
     return index
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def cells_of(points: np.ndarray, low: np.ndarray, high: np.ndarray, bins: np.ndarray, out: np.ndarray) -> None:
     """``out[k] = cell_of(points[k])`` for a batch ``points`` of shape (n, d)."""
     for k in range(points.shape[0]):

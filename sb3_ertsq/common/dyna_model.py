@@ -39,7 +39,7 @@ from sb3_ertsq.common.validation import check_int
 ARRAY_NAMES = ("transitions", "rewards", "actions", "states")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def model_update(
     transitions: np.ndarray,
     rewards: np.ndarray,
@@ -69,7 +69,7 @@ def model_update(
     return new_pair
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def model_sample(actions: np.ndarray, states: np.ndarray, rng: np.ndarray) -> tuple[int, int]:
     """Algorithm 1 steps 5-6: a uniform observed state, then a uniform action taken there (two draws from ``rng``).
 
@@ -83,7 +83,7 @@ def model_sample(actions: np.ndarray, states: np.ndarray, rng: np.ndarray) -> tu
     return s, a
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def model_backup(
     q: np.ndarray, transitions: np.ndarray, rewards: np.ndarray, s: int, a: int, learning_rate: float, gamma: float
 ) -> float:
@@ -92,7 +92,7 @@ def model_backup(
     return q_update(q, s, a, rewards[s, a], transitions[s, a, 0], transitions[s, a, 1] != 0, learning_rate, gamma)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def model_plan(
     q: np.ndarray,
     transitions: np.ndarray,

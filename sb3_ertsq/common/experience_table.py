@@ -56,7 +56,7 @@ N_COUNTERS = 3
 ARRAY_NAMES = ("transitions", "rewards", "heap", "counters")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _heap_less(transitions: np.ndarray, rewards: np.ndarray, i: int, j: int) -> bool:
     """Whether slot ``i`` is worse than slot ``j``: lower reward, or the same reward and a later arrival."""
     if rewards[i] != rewards[j]:
@@ -64,7 +64,7 @@ def _heap_less(transitions: np.ndarray, rewards: np.ndarray, i: int, j: int) -> 
     return transitions[i, COL_ARRIVAL] > transitions[j, COL_ARRIVAL]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _sift_up(transitions: np.ndarray, rewards: np.ndarray, heap: np.ndarray, pos: int) -> None:
     slot = heap[pos]
     while pos > 0:
@@ -76,7 +76,7 @@ def _sift_up(transitions: np.ndarray, rewards: np.ndarray, heap: np.ndarray, pos
     heap[pos] = slot
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _sift_down(transitions: np.ndarray, rewards: np.ndarray, heap: np.ndarray, pos: int, size: int) -> None:
     slot = heap[pos]
     while True:
@@ -92,7 +92,7 @@ def _sift_down(transitions: np.ndarray, rewards: np.ndarray, heap: np.ndarray, p
     heap[pos] = slot
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _write(
     transitions: np.ndarray,
     rewards: np.ndarray,
@@ -112,7 +112,7 @@ def _write(
     rewards[slot] = reward
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def table_add(
     transitions: np.ndarray,
     rewards: np.ndarray,
@@ -158,7 +158,7 @@ def table_add(
     return slot
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def table_sample(counters: np.ndarray, rng: np.ndarray) -> int:
     """A slot drawn uniformly from the stored experiences (one draw from ``rng``); -1, drawing nothing, if empty."""
     size = counters[CTR_SIZE]
@@ -167,7 +167,7 @@ def table_sample(counters: np.ndarray, rng: np.ndarray) -> int:
     return randint(rng, size)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def table_replay(
     q: np.ndarray,
     transitions: np.ndarray,

@@ -15,7 +15,7 @@ STAT_PLANNING_UPDATES = 3
 N_STATS = 4
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def q_update(
     q: np.ndarray, s: int, a: int, r: float, s_next: int, terminal: bool, learning_rate: float, gamma: float
 ) -> float:
@@ -32,7 +32,7 @@ def q_update(
     return delta
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def greedy_action(q: np.ndarray, s: int, rng: np.ndarray) -> int:
     """argmax_a Q(s, a), ties broken uniformly at random (an all-zero table must not favour action 0)."""
     best = q[s, 0]
@@ -52,7 +52,7 @@ def greedy_action(q: np.ndarray, s: int, rng: np.ndarray) -> int:
     return choice
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def epsilon_greedy(q: np.ndarray, cells: np.ndarray, exploration_rate: float, rng: np.ndarray, actions: np.ndarray) -> None:
     """ε-greedy(s, Q) of Algorithm 2, step 2, for every env copy."""
     for k in range(cells.shape[0]):
@@ -62,14 +62,14 @@ def epsilon_greedy(q: np.ndarray, cells: np.ndarray, exploration_rate: float, rn
             actions[k] = greedy_action(q, cells[k], rng)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def advance(state: np.ndarray, cell: np.ndarray, reset_state: np.ndarray, reset_cell: np.ndarray) -> None:
     """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
     state[:] = reset_state
     cell[:] = reset_cell
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def real_updates(
     q: np.ndarray,
     cell: np.ndarray,
@@ -88,7 +88,7 @@ def real_updates(
         stats[STAT_REAL_UPDATES] += 1.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def real_updates_tracking(
     q: np.ndarray,
     cell: np.ndarray,

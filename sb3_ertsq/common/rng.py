@@ -17,12 +17,12 @@ RNG_STATE_SIZE = 4
 _DOUBLE_UNIT = 1.0 / 9007199254740992.0  # 2**-53
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _rotl(x: np.uint64, k: int) -> np.uint64:
     return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def next_uint64(state: np.ndarray) -> np.uint64:
     """Advance the xoshiro256** state in place and return 64 random bits."""
     # Words are loaded one by one: a ``state.view(np.uint64)`` is not optimized away behind nested njit calls
@@ -40,13 +40,13 @@ def next_uint64(state: np.ndarray) -> np.uint64:
     return result
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def uniform(state: np.ndarray) -> float:
     """A float in [0, 1) with 53 random bits."""
     return float(next_uint64(state) >> np.uint64(11)) * _DOUBLE_UNIT
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def randint(state: np.ndarray, n: int) -> int:
     """An integer uniformly drawn from [0, n), n >= 1."""
     # Multiply-shift on 53 bits: bias below 2**-40 for the sizes used here.

@@ -67,7 +67,7 @@ def _equal(row: np.ndarray, state: np.ndarray) -> bool:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _find(rows: np.ndarray, table: np.ndarray, state: np.ndarray) -> tuple[int, int]:
+def _find(rows: np.ndarray, table: np.ndarray, state: np.ndarray) -> tuple[Any, Any]:
     """(table slot, row) of ``state``, or (the empty slot where it would go, -1)."""
     mask = table.shape[0] - 1
     slot = np.int64(_hash(state) & np.uint64(mask))

@@ -64,9 +64,9 @@ C_DIM, C_VALUE, C_RANGE, C_SCORE, C_VALID = 0, 1, 2, 3, 4
 # ---------------------------------------------------------------------------------------------------------------
 # Lookup and prediction (eq. 14-17)
 #
-# The per-step functions are written flat, with no call to another array-taking njit function inside: numba
-# increments and decrements the reference count of every array argument of a call that LLVM does not inline
-# (~12 ns per array), which would cost more than the O(depth + d) work itself.
+# The per-step functions use error_model="numpy" (a float division by zero gives inf/nan instead of raising) and
+# call no other array-taking njit function: otherwise numba keeps an atomic reference count increment and
+# decrement of every array argument on each call (~10 ns per array), more than the O(depth + d) work itself.
 # ---------------------------------------------------------------------------------------------------------------
 
 
@@ -196,7 +196,7 @@ def tree_add_sample(
         evictions_col = head_col + n_actions + old_action
         node_int[old_leaf, evictions_col] += 1
         if node_int[old_leaf, evictions_col] >= leaf_stats[old_leaf, old_action, COUNT]:
-            # (written out, not a call to _recompute: see the note on reference counting above)
+            # (written out rather than called: see the note on reference counting above)
             node_int[old_leaf, evictions_col] = 0
             for c in range(leaf_stats.shape[2]):
                 leaf_stats[old_leaf, old_action, c] = 0.0
@@ -286,21 +286,6 @@ def _accumulate(leaf_stats: np.ndarray, leaf: int, action: int, sample_float: np
     leaf_stats[leaf, action, 1 + 2 * n_dims] += reward
     leaf_stats[leaf, action, 2 + 2 * n_dims] += reward * reward
     leaf_stats[leaf, action, 3 + 2 * n_dims] += sample_float[slot, 2 * n_dims + 1]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _recompute(
-    node_int: np.ndarray, leaf_stats: np.ndarray, sample_int: np.ndarray, sample_float: np.ndarray, leaf: int, action: int
-) -> None:
-    """The sums of (leaf, action) recomputed exactly from its stored samples (no drift from subtractions)."""
-    n_actions = leaf_stats.shape[1]
-    for c in range(leaf_stats.shape[2]):
-        leaf_stats[leaf, action, c] = 0.0
-    slot = node_int[leaf, PLAN_COUNT_A + n_actions + action]
-    while slot >= 0:
-        _accumulate(leaf_stats, leaf, action, sample_float, slot)
-        slot = sample_int[slot, S_NEXT]
-    node_int[leaf, PLAN_COUNT_A + 2 * n_actions + action] = 0
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -838,6 +823,8 @@ def tree_check(
 # ---------------------------------------------------------------------------------------------------------------
 
 ARRAY_NAMES = ("node_int", "node_float", "leaf_stats", "sample_int", "sample_float", "meta", "params")
+# the seven arrays in the njit argument order
+TreeArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -989,9 +976,9 @@ class TreeModel:
         """The model's whole state: the live arrays (not copies), in the njit argument order."""
         return {name: getattr(self, name) for name in ARRAY_NAMES}
 
-    def tree_arrays(self) -> tuple[np.ndarray, ...]:
+    def tree_arrays(self) -> TreeArrays:
         """The seven arrays as a tuple, for ``tree_insert(*model.tree_arrays(), ...)``."""
-        return tuple(getattr(self, name) for name in ARRAY_NAMES)
+        return (self.node_int, self.node_float, self.leaf_stats, self.sample_int, self.sample_float, self.meta, self.params)
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray], *, copy: bool = True, **config: Any) -> TreeModel:

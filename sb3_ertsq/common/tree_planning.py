@@ -23,11 +23,18 @@ from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES, q_
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.state_memory import StateMemory, state_memory_record
 from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.tree_model import SPLIT_RULES, TreeModel, tree_insert, tree_predict_leaf
+from sb3_ertsq.common.tree_model import (
+    SPLIT_RULES,
+    TreeModel,
+    tree_add_sample,
+    tree_predict_leaf,
+    tree_split_key,
+    tree_try_split,
+)
 from sb3_ertsq.common.validation import check_choice, check_int, check_real
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def learn_model(
     node_int: np.ndarray,
     node_float: np.ndarray,
@@ -49,23 +56,15 @@ def learn_model(
     """Algorithm 2, steps 4 and 7, for every env copy: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree."""
     for k in range(state.shape[0]):
         state_memory_record(ir_rows, ir_table, ir_meta, state[k], rng)
-        tree_insert(
-            node_int,
-            node_float,
-            leaf_stats,
-            sample_int,
-            sample_float,
-            meta,
-            params,
-            state[k],
-            actions[k],
-            next_state[k],
-            rewards[k],
-            terminated[k],
-        )
+        # Update-TreeModel (Algorithm 3), as tree_insert but spelled out: a call that holds the rare split inside
+        # would cost numba's reference counting of the seven arrays on every step.
+        tree = (node_int, node_float, leaf_stats, sample_int, sample_float, meta, params)
+        leaf = tree_add_sample(*tree, state[k], actions[k], next_state[k], rewards[k], terminated[k])
+        if tree_split_key(leaf_stats, params, leaf, actions[k]) >= 0:
+            tree_try_split(*tree, leaf, actions[k])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def simulated_update(
     q: np.ndarray,
     leaf_stats: np.ndarray,

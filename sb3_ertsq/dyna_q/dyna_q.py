@@ -18,7 +18,7 @@ from sb3_ertsq.common.validation import check_int
 SelfDynaQ = TypeVar("SelfDynaQ", bound="DynaQ")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def dyna_q_step(
     q: np.ndarray,
     rng: np.ndarray,

@@ -18,7 +18,7 @@ from sb3_ertsq.common.validation import check_choice, check_int
 SelfERQLearning = TypeVar("SelfERQLearning", bound="ERQLearning")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def er_q_learning_step(
     q: np.ndarray,
     rng: np.ndarray,

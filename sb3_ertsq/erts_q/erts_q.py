@@ -8,7 +8,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.action_selection import select_action
+from sb3_ertsq.common.action_selection import select_action_row
 from sb3_ertsq.common.discretizer import cell_of
 from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking
@@ -21,7 +21,7 @@ from sb3_ertsq.common.validation import check_real
 SelfERTSQ = TypeVar("SelfERTSQ", bound="ERTSQ")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def erts_q_step(
     q: np.ndarray,
     rng: np.ndarray,
@@ -80,20 +80,14 @@ def erts_q_step(
         terminated,
     )
     # step 8: Algorithm 4, T planning updates per real step
-    n_actions = q.shape[1]
     for _ in range(planning_steps * state.shape[0]):
         # Algorithm 4, step 2: i_t drawn from I_R
         point = ir_rows[state_memory_draw(ir_meta, rng)]
         leaf = tree_lookup(node_int, node_float, point)
         s = cell_of(point, low, high, bins)
         # step 3: the action selection function, eq. 13
-        action = select_action(
-            delta_q[s],
-            node_int[leaf, PLAN_COUNT_A : PLAN_COUNT_A + n_actions],
-            node_int[leaf, PLAN_COUNT],
-            exploration_weight,
-            unvisited_count,
-            rng,
+        action = select_action_row(
+            delta_q[s], node_int, leaf, PLAN_COUNT_A, node_int[leaf, PLAN_COUNT], exploration_weight, unvisited_count, rng
         )
         tree_count_planning(node_int, leaf, action)
         # steps 4-6

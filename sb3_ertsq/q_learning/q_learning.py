@@ -16,7 +16,7 @@ from sb3_ertsq.common.tabular import TabularAlgorithm
 SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def q_learning_step(
     q: np.ndarray,
     rng: np.ndarray,

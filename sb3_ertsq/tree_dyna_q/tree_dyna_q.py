@@ -16,7 +16,7 @@ from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, learn_model, simu
 SelfTreeDynaQ = TypeVar("SelfTreeDynaQ", bound="TreeDynaQ")
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def tree_dyna_q_step(
     q: np.ndarray,
     rng: np.ndarray,
