@@ -19,6 +19,7 @@ from stable_baselines3.common.callbacks import (
 )
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_ertsq.common.tabular import DamagedModelFileError
@@ -130,11 +131,7 @@ def test_sb3_callbacks(algo, tmp_path):
     assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["m_200_steps.zip", "m_400_steps.zip"]
     assert (tmp_path / "eval" / "evaluations.npz").exists()
 
-    maze = (
-        algo("MazeEnv-v0", seed=0, exploration_rate=1.0)
-        if "exploration_rate" in algo.__init__.__code__.co_varnames
-        else algo("MazeEnv-v0", seed=0)
-    )
+    maze = algo("MazeEnv-v0", seed=0)
     maze.learn(10**7, callback=[StopTrainingOnMaxEpisodes(max_episodes=2), CountingCallback()])
     assert maze._episode_num == 2
 
@@ -163,7 +160,7 @@ def test_predict_shapes_and_evaluate(algo, env_id):
     assert from_pairs[0] == model.predict(obs["state"][0], deterministic=True)[0]
     with pytest.raises(ValueError, match="shape"):
         model.predict(np.zeros(d + 1))
-    env = gym.make(env_id, max_episode_steps=30)
+    env = Monitor(gym.make(env_id, max_episode_steps=30))
     mean_reward, _ = evaluate_policy(model, env, n_eval_episodes=2)
     assert np.isfinite(mean_reward)
     mean_reward, _ = evaluate_policy(model, model.get_env(), n_eval_episodes=1)
