@@ -9,6 +9,13 @@ Importing the package registers ``MazeEnv-v0`` and ``MountainCarEnv-v0`` with gy
 import multiprocessing
 import multiprocessing.forkserver
 
+from sb3_ertsq.callbacks import (
+    EpisodesToThresholdCallback,
+    HParamCallback,
+    LearnerStatsCallback,
+    TreePartitionImageCallback,
+    default_logging_callbacks,
+)
 from sb3_ertsq.common.discretizer import DiscretizeObservation, UniformGrid
 from sb3_ertsq.common.tabular import DamagedModelFileError
 from sb3_ertsq.dyna_q import DynaQ
@@ -39,8 +46,13 @@ __all__ = [
     "DiscretizeObservation",
     "DynaQ",
     "ERQLearning",
+    "EpisodesToThresholdCallback",
+    "HParamCallback",
+    "LearnerStatsCallback",
     "QLearning",
     "TreeDynaQ",
+    "TreePartitionImageCallback",
     "UniformGrid",
     "__version__",
+    "default_logging_callbacks",
 ]

@@ -136,15 +136,17 @@ def grid_for_space(
     if len(space.shape) != 1:
         raise ValueError(f"discretization needs a flat Box observation space (shape (d,)), got shape {space.shape}")
     if bounds is None:
-        low, high = space.low, space.high
-    else:
-        try:
-            low, high = bounds
-        except (TypeError, ValueError):
-            raise TypeError(f"bounds must be a pair (low, high), got {bounds!r}") from None
-        low = np.broadcast_to(np.asarray(low, dtype=np.float64), space.shape)
-        high = np.broadcast_to(np.asarray(high, dtype=np.float64), space.shape)
-    return UniformGrid(bins, low, high)
+        return UniformGrid(bins, space.low, space.high)
+    try:
+        low, high = bounds
+    except (TypeError, ValueError):
+        raise TypeError(f"bounds must be a pair (low, high), got {bounds!r}") from None
+    try:
+        low_arr = np.broadcast_to(np.asarray(low, dtype=np.float64), space.shape)
+        high_arr = np.broadcast_to(np.asarray(high, dtype=np.float64), space.shape)
+    except ValueError:
+        raise ValueError(f"bounds must have the observation's shape {space.shape}, got {bounds!r}") from None
+    return UniformGrid(bins, low_arr, high_arr)
 
 
 def discretized_space(state_space: spaces.Box, grid: UniformGrid) -> spaces.Dict:

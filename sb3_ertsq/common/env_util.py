@@ -60,7 +60,7 @@ class VecDiscretizeObservation(VecEnvWrapper):
             if terminal is not None:
                 state = np.asarray(terminal, dtype=np.float64).ravel()
                 info["terminal_observation"] = {STATE_KEY: state, CELL_KEY: self.grid.cell(state)}
-        return self._pair(obs), rewards, dones, infos  # type: ignore[return-value]
+        return self._pair(obs), rewards, dones, infos  # type: ignore[arg-type, return-value]
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:

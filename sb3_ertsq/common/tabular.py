@@ -188,6 +188,11 @@ class TabularAlgorithm(BaseAlgorithm):
         """Register the subclass's model / replay arrays on ``self.learner_state``."""
 
     @property
+    def beta(self) -> float:
+        """β of eq. 3 (SB3's ``learning_rate``; the tabular methods take a constant)."""
+        return float(self.learning_rate)  # type: ignore[arg-type]
+
+    @property
     def n_actions(self) -> int:
         return int(self.action_space.n)  # type: ignore[attr-defined]
 

@@ -70,7 +70,8 @@ class VecEnvTransitions(TransitionSource):
         self._allocate(venv.num_envs, int(np.prod(state_space.shape)))
 
     def step_transitions(self, actions: np.ndarray) -> int:
-        obs, rewards, dones, infos = self.venv.step(actions)
+        observation, rewards, dones, infos = self.venv.step(actions)
+        obs: dict[str, np.ndarray] = observation  # type: ignore[assignment]
         self.reset_state[:] = obs[STATE_KEY].reshape(self.n_envs, self.n_dims)
         self.reset_cell[:] = obs[CELL_KEY].reshape(self.n_envs)
         self.next_state[:] = self.reset_state

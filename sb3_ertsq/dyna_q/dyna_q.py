@@ -151,7 +151,7 @@ class DynaQ(TabularAlgorithm):
         return dyna_q_step, (
             *model_arrays,
             self.planning_steps,
-            float(self.learning_rate),
+            self.beta,
             self.gamma,  # type: ignore[arg-type]
             self.exploration_rate,
         )

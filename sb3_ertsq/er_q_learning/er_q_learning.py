@@ -134,8 +134,9 @@ class ERQLearning(TabularAlgorithm):
     @property
     def experience_table(self) -> ExperienceTable:
         """The experience table, for introspection (its arrays are live views of this algorithm's buffers)."""
+        transitions, rewards, heap, counters = (self._array(f"table_{name}") for name in ARRAY_NAMES)
         return ExperienceTable.from_arrays(
-            *(self._array(f"table_{name}") for name in ARRAY_NAMES), n_cells=self.grid.n_cells, n_actions=self.n_actions
+            transitions, rewards, heap, counters, n_cells=self.grid.n_cells, n_actions=self.n_actions
         )
 
     def _learner_state_problems(self) -> list[str]:
@@ -152,7 +153,7 @@ class ERQLearning(TabularAlgorithm):
         return er_q_learning_step, (
             *table_arrays,
             self.planning_steps,
-            float(self.learning_rate),
+            self.beta,
             self.gamma,  # type: ignore[arg-type]
             self.exploration_rate,
         )

@@ -203,7 +203,7 @@ class ERTSQ(TreeModelAlgorithm):
             *self._tree_kernel_args(),
             self._array("delta_q"),
             self.planning_steps,
-            float(self.learning_rate),
+            self.beta,
             self.gamma,
             self.exploration_rate,  # type: ignore[arg-type]
             self.exploration_weight,

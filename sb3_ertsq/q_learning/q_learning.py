@@ -102,4 +102,4 @@ class QLearning(TabularAlgorithm):
         )
 
     def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        return q_learning_step, (float(self.learning_rate), self.gamma, self.exploration_rate)  # type: ignore[arg-type]
+        return q_learning_step, (self.beta, self.gamma, self.exploration_rate)  # type: ignore[arg-type]

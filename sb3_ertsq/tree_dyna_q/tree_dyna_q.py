@@ -103,7 +103,7 @@ class TreeDynaQ(TreeModelAlgorithm):
         return tree_dyna_q_step, (
             *self._tree_kernel_args(),
             self.planning_steps,
-            float(self.learning_rate),  # type: ignore[arg-type]
+            self.beta,  # type: ignore[arg-type]
             self.gamma,
             self.exploration_rate,
         )

@@ -1,0 +1,579 @@
+"""The ``sb3-ertsq`` command: ``sb3-ertsq train --algo ertsq --env MazeEnv-v0 --tensorboard-log runs``.
+
+CleanRL-style: the arguments are one typed dataclass (:class:`TrainArgs`) whose fields carry their help text, runs are
+named ``f"{env_id}__{algo}__{seed}__{int(time.time())}"`` and the run's full configuration is saved beside the model
+(``<save-path>.config.yml``). Hyperparameters come from rl-zoo3-style YAML files (``scripts/hyperparams/<algo>.yml``:
+one mapping per env id of constructor keyword arguments plus ``n_timesteps``), overridden with ``-p key=value``.
+``scripts/train.py`` runs the same code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import inspect
+import os
+import platform
+import shlex
+import sys
+import tempfile
+import time
+import types
+import typing
+from collections.abc import Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from sb3_ertsq.callbacks import (
+    EpisodesToThresholdCallback,
+    HParamCallback,
+    LearnerStatsCallback,
+    TreePartitionImageCallback,
+    algorithm_hyperparameters,
+)
+
+# --algo name -> the class's name in sb3_ertsq (looked up lazily: a class may not exist yet).
+ALGORITHMS = {
+    "qlearning": "QLearning",
+    "erqlearning": "ERQLearning",
+    "dynaq": "DynaQ",
+    "treedynaq": "TreeDynaQ",
+    "ertsq": "ERTSQ",
+}
+# The paper's episode-length thresholds for its sample-efficiency metric (section 4).
+PAPER_THRESHOLDS = {"MountainCarEnv-v0": 600.0, "MazeEnv-v0": 1000.0}
+# Keys an rl-zoo3-style YAML entry may hold besides constructor kwargs.
+EXTRA_KEYS = ("n_timesteps", "n_envs", "env_kwargs")
+# Constructor arguments the CLI sets itself (or that are not hyperparameters).
+_RESERVED = frozenset({"self", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
+# Packages whose versions go into the saved configuration.
+_VERSIONED = ("sb3-ertsq", "stable-baselines3", "gymnasium", "numba", "numpy", "torch", "tensorboard")
+HYPERPARAMS_ENV_VAR = "SB3_ERTSQ_HYPERPARAMS"
+TRAIN_DESCRIPTION = (
+    "Train an algorithm on an env with the hyperparameters of scripts/hyperparams/<algo>.yml; save the model and its "
+    "configuration. What is logged to TensorBoard: docs/tensorboard.md."
+)
+
+
+class CLIError(ValueError):
+    """A mistake in the command line or in a hyperparameter file (reported as a usage error)."""
+
+
+def _arg(default: Any = dataclasses.MISSING, help: str = "", **argparse_kwargs: Any) -> Any:
+    """A dataclass field that is also a command-line argument: its default, help text and extra argparse settings."""
+    return dataclasses.field(default=default, metadata={"help": help, **argparse_kwargs})
+
+
+@dataclasses.dataclass
+class TrainArgs:
+    """The arguments of ``sb3-ertsq train``; each field is one ``--flag`` (underscores as dashes)."""
+
+    algo: str = _arg(help=f"the algorithm: {', '.join(ALGORITHMS)}", choices=list(ALGORITHMS))
+    env: str = _arg(help="a registered env id (the built-in MazeEnv-v0, MountainCarEnv-v0, or gymnasium's)")
+    hyperparams: str | None = _arg(None, "the rl-zoo3-style YAML file (default: scripts/hyperparams/<algo>.yml)")
+    params: list[str] | None = dataclasses.field(
+        default=None,
+        metadata={
+            "help": "hyperparameter overrides key=value, values read as YAML (-p bins=[20,20] -p replacement=reward)",
+            "flags": ("-p", "--params"),
+            "nargs": "+",
+            "action": "extend",
+            "metavar": "KEY=VALUE",
+        },
+    )
+    seed: int = _arg(0, "the seed of the model, the env and the action space")
+    n_envs: int | None = _arg(None, "env copies stepped together (default: the YAML's n_envs, else 1)")
+    total_timesteps: int | None = _arg(None, "env steps to learn for (default: the YAML's n_timesteps)")
+    tensorboard_log: str | None = _arg(None, "the TensorBoard log folder, e.g. runs (default: no TensorBoard)")
+    eval_freq: int = _arg(0, "evaluate on a separate env every this many timesteps (0: never)")
+    eval_episodes: int = _arg(5, "episodes per evaluation")
+    save_path: str | None = _arg(
+        None, "the model goes to <save-path>.zip, the configuration to <save-path>.config.yml (default: models/<run-name>)"
+    )
+    run_name: str | None = _arg(None, "the run name (default: <env>__<algo>__<seed>__<unix time>)")
+    log_interval: int = _arg(4, "write the logs every this many episodes")
+    stats_freq: int = _arg(1000, "record the planning, replay and tree statistics every this many calls")
+    image_freq: int = _arg(10_000, "render the tree partition (2-D tree methods) every this many calls")
+    episode_length_threshold: float | None = _arg(
+        None,
+        "log rollout/episodes_to_threshold for this episode length (default: the paper's, 600 on MountainCarEnv-v0 "
+        "and 1000 on MazeEnv-v0; 0: off)",
+    )
+    threshold_window: int = _arg(10, "episodes averaged for rollout/episodes_to_threshold")
+    stop_at_threshold: bool = _arg(False, "stop training once rollout/episodes_to_threshold is reached")
+    progress_bar: bool = _arg(True, "show a progress bar")
+    verbose: int = _arg(0, "0 quiet, 1 the logger's tables on stdout")
+
+
+def _field_type(hint: Any) -> type:
+    """The scalar type of a field's type hint such as ``int | None``."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        hint = next(arg for arg in typing.get_args(hint) if arg is not type(None))
+    return typing.get_origin(hint) or hint  # type: ignore[no-any-return]
+
+
+def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One argument per field of the dataclass ``cls``: its help, type and default (bools as ``--x/--no-x``)."""
+    hints = typing.get_type_hints(cls)
+    for field in dataclasses.fields(cls):
+        meta = dict(field.metadata)
+        flags = meta.pop("flags", (f"--{field.name.replace('_', '-')}",))
+        kind = _field_type(hints[field.name])
+        required = field.default is dataclasses.MISSING
+        kwargs: dict[str, Any] = {"dest": field.name, **meta}
+        if required:
+            kwargs["required"] = True
+        else:
+            kwargs["default"] = field.default
+        if kind is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        elif kind is not list:
+            kwargs["type"] = kind
+        if not required and kind is not bool and kwargs["default"] not in (None, []):
+            kwargs["help"] = f"{kwargs['help']} (default: {kwargs['default']})"
+        parser.add_argument(*flags, **kwargs)
+
+
+def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
+    """The ``sb3-ertsq`` parser with its ``train`` subcommand."""
+    from sb3_ertsq.version import __version__
+
+    parser = argparse.ArgumentParser(prog=prog, description="Train and inspect sb3_ertsq's tabular algorithms.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    train = commands.add_parser("train", help="train an algorithm on an env", description=TRAIN_DESCRIPTION)
+    add_dataclass_arguments(train, TrainArgs)
+    # usage errors found after parsing are reported by the subcommand's parser
+    train.set_defaults(command_parser=train)
+    return parser
+
+
+# ---------------------------------------------------------------------------------------------- algorithms
+def algorithm_class(name: str) -> type:
+    """The sb3_ertsq class of an ``--algo`` name; a clear error for names unknown or not available in this version."""
+    import sb3_ertsq
+
+    if name not in ALGORITHMS:
+        raise CLIError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
+    cls = getattr(sb3_ertsq, ALGORITHMS[name], None)
+    if cls is None:
+        available = [key for key, value in ALGORITHMS.items() if hasattr(sb3_ertsq, value)]
+        raise CLIError(
+            f"algorithm {name!r} ({ALGORITHMS[name]}) is unavailable in sb3_ertsq {sb3_ertsq.__version__}; "
+            f"available: {', '.join(available)}"
+        )
+    return cls  # type: ignore[no-any-return]
+
+
+def allowed_hyperparameters(cls: type) -> list[str]:
+    """The keys a hyperparameter entry may hold for ``cls``: its constructor's kwargs plus :data:`EXTRA_KEYS`."""
+    names = [name for name in inspect.signature(cls).parameters if name not in _RESERVED]
+    return [*names, *EXTRA_KEYS]
+
+
+# ---------------------------------------------------------------------------------------------- hyperparameters
+def hyperparams_dirs() -> list[Path]:
+    """Where the per-algorithm YAML files are looked for, in order.
+
+    ``$SB3_ERTSQ_HYPERPARAMS``; the repository's ``scripts/hyperparams`` (a checkout or an editable install);
+    ``sb3_ertsq/hyperparams`` inside the installed package (a wheel that packages them there).
+    """
+    found: list[Path] = []
+    if os.environ.get(HYPERPARAMS_ENV_VAR):
+        found.append(Path(os.environ[HYPERPARAMS_ENV_VAR]))
+    package = Path(__file__).resolve().parent
+    found.extend([package.parent / "scripts" / "hyperparams", package / "hyperparams"])
+    return found
+
+
+def default_hyperparams_file(algo: str) -> Path | None:
+    """The ``<algo>.yml`` of the first folder of :func:`hyperparams_dirs` that has one."""
+    for folder in hyperparams_dirs():
+        candidate = folder / f"{algo}.yml"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["key=value", ...]`` as a dict, each value read as YAML (numbers, lists, booleans, null, strings)."""
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise CLIError(f"-p expects key=value, got {item!r}")
+        try:
+            overrides[key] = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError as error:
+            raise CLIError(f"-p {key}: cannot read {text!r} as a YAML value: {error}") from error
+    return overrides
+
+
+def load_hyperparams(path: Path | None, env_id: str) -> tuple[dict[str, Any], str | None]:
+    """The YAML entry of ``env_id`` in ``path`` and a notice when there is none (the library defaults apply).
+
+    :param path: an rl-zoo3-style file (a mapping of env ids to mappings), or None
+    :param env_id: the env id
+    :return: (the entry, a notice or None)
+    """
+    if path is None:
+        return {}, "no hyperparameter file found; using the library defaults"
+    try:
+        content = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise CLIError(f"cannot read the hyperparameter file {path}: {error}") from error
+    except yaml.YAMLError as error:
+        raise CLIError(f"{path} is not valid YAML: {error}") from error
+    if content is None:
+        content = {}
+    if not isinstance(content, dict):
+        raise CLIError(f"{path} must map env ids to hyperparameters, got {type(content).__name__}")
+    if env_id not in content:
+        known = ", ".join(map(str, content)) or "none"
+        return {}, f"{path} has no entry for {env_id} (it has: {known}); using the library defaults"
+    entry = content[env_id] or {}
+    if not isinstance(entry, dict):
+        raise CLIError(f"{path}: the entry of {env_id} must be a mapping, got {entry!r}")
+    return dict(entry), None
+
+
+def resolve_hyperparams(cls: type, entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """``entry`` updated by ``overrides``; a key that ``cls`` does not take raises, naming it and the allowed ones."""
+    merged = {**entry, **overrides}
+    allowed = allowed_hyperparameters(cls)
+    unknown = [key for key in merged if key not in allowed]
+    if unknown:
+        raise CLIError(
+            f"unknown hyperparameter{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} for "
+            f"{cls.__name__}; allowed: {', '.join(allowed)}"
+        )
+    return merged
+
+
+# ---------------------------------------------------------------------------------------------- envs
+def check_env_id(env_id: str) -> None:
+    """Raise :class:`CLIError` unless ``env_id`` is registered (``module:EnvId`` ids are left to ``gym.make``)."""
+    if ":" in env_id:
+        return
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as error:
+        raise CLIError(f"unknown env id {env_id!r}: {error}") from error
+
+
+def make_training_env(
+    env_id: str, n_envs: int, seed: int, hyperparams: dict[str, Any], env_kwargs: dict[str, Any] | None = None
+) -> str | VecEnv:
+    """What the algorithm is given: the id itself for one copy (the built-in envs then run natively), else a VecEnv.
+
+    Several copies of a built-in env are one compiled ``NativeVecEnv`` on the model's grid (from ``bins``/``bounds``
+    in ``hyperparams``); of any other env, SB3's ``make_vec_env`` (the algorithm discretizes it).
+
+    :param env_id: a registered env id
+    :param n_envs: the number of copies
+    :param seed: the seed of copy 0 (copy k gets seed + k)
+    :param hyperparams: the algorithm's keyword arguments (for the grid)
+    :param env_kwargs: keyword arguments of ``gym.make``
+    """
+    from sb3_ertsq.envs import NATIVE_VEC_ENVS
+
+    check_env_id(env_id)
+    if n_envs < 1:
+        raise CLIError(f"--n-envs must be >= 1, got {n_envs}")
+    if n_envs == 1 and not env_kwargs:
+        return env_id
+    if not env_kwargs and env_id in NATIVE_VEC_ENVS:
+        from sb3_ertsq.common.env_util import resolve_grid
+
+        single = gym.make(env_id)
+        try:
+            grid = resolve_grid(single.observation_space, hyperparams.get("bins"), hyperparams.get("bounds"), single)
+        finally:
+            single.close()
+        return NATIVE_VEC_ENVS[env_id](n_envs=n_envs, grid=grid, seed=seed)
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs)
+
+
+def make_eval_env(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any] | None = None) -> VecEnv:
+    """A separate one-copy evaluation env, discretized on the model's grid, of the same VecEnv type as its training env.
+
+    :param model: the algorithm (its grid and training env)
+    :param env_id: a registered env id
+    :param seed: the evaluation env's seed
+    :param env_kwargs: keyword arguments of ``gym.make``
+    """
+    from sb3_ertsq.common.env_util import make_discretized_vec_env
+    from sb3_ertsq.envs import NATIVE_VEC_ENVS
+
+    wrapped = isinstance(model.get_env(), VecEnvWrapper)
+    native = env_id in NATIVE_VEC_ENVS and not env_kwargs
+    source: str | VecEnv = (
+        env_id if native or not (env_kwargs or wrapped) else make_vec_env(env_id, n_envs=1, seed=seed, env_kwargs=env_kwargs)
+    )
+    venv, _ = make_discretized_vec_env(source, grid=model.grid)
+    venv.seed(seed)
+    return venv
+
+
+# ---------------------------------------------------------------------------------------------- configuration
+def _plain(value: Any) -> Any:
+    """``value`` with numpy scalars/arrays and tuples turned into plain YAML types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return str(value)
+
+
+def versions() -> dict[str, str]:
+    """The versions of Python and of the packages a run depends on."""
+    found = {"python": platform.python_version()}
+    for name in _VERSIONED:
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = "not installed"
+    from sb3_ertsq.version import __version__
+
+    found["sb3-ertsq"] = __version__
+    return found
+
+
+def write_config(path: Path, config: dict[str, Any]) -> None:
+    """Write ``config`` as YAML atomically (a temporary file beside it, then renamed over it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            yaml.safe_dump(_plain(config), handle, sort_keys=False)
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+
+
+def save_base(save_path: str | None, run_name: str) -> Path:
+    """``<save-path>`` without its ``.zip``: the model is ``<base>.zip``, the configuration ``<base>.config.yml``."""
+    base = Path(save_path) if save_path else Path("models") / run_name
+    return base.with_suffix("") if base.suffix == ".zip" else base
+
+
+# ---------------------------------------------------------------------------------------------- training
+def _check_args(args: TrainArgs) -> None:
+    for name in ("eval_freq",):
+        if getattr(args, name) < 0:
+            raise CLIError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
+    for name in ("eval_episodes", "log_interval", "stats_freq", "image_freq", "threshold_window"):
+        if getattr(args, name) < 1:
+            raise CLIError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.total_timesteps is not None and args.total_timesteps < 0:
+        raise CLIError(f"--total-timesteps must be >= 0, got {args.total_timesteps}")
+
+
+def train(args: TrainArgs, command: str | None = None) -> Any:
+    """Train as ``sb3-ertsq train`` does, save the model and its configuration, and return the model.
+
+    :param args: the parsed arguments
+    :param command: the command line, for the saved configuration
+    :return: the trained model
+    """
+    _check_args(args)
+    cls = algorithm_class(args.algo)
+    check_env_id(args.env)
+    if args.hyperparams is not None:
+        path: Path | None = Path(args.hyperparams)
+        if not path.is_file():  # type: ignore[union-attr]
+            raise CLIError(f"no hyperparameter file at {args.hyperparams}")
+    else:
+        path = default_hyperparams_file(args.algo)
+    entry, notice = load_hyperparams(path, args.env)
+    if notice:
+        print(f"notice: {notice}", file=sys.stderr)
+    hyperparams = resolve_hyperparams(cls, entry, parse_overrides(args.params or []))
+    n_timesteps = hyperparams.pop("n_timesteps", None)
+    total_timesteps = args.total_timesteps if args.total_timesteps is not None else n_timesteps
+    if total_timesteps is None:
+        raise CLIError(f"no total timesteps: pass --total-timesteps (the hyperparameters of {args.env} have no n_timesteps)")
+    if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, int) or total_timesteps < 0:
+        raise CLIError(f"n_timesteps must be a non-negative int, got {total_timesteps!r}")
+    yaml_n_envs = hyperparams.pop("n_envs", None)
+    n_envs = args.n_envs if args.n_envs is not None else (yaml_n_envs or 1)
+    env_kwargs = hyperparams.pop("env_kwargs", None)
+    run_name = args.run_name or f"{args.env}__{args.algo}__{args.seed}__{int(time.time())}"
+    base = save_base(args.save_path, run_name)
+    model_path, config_path = base.with_name(base.name + ".zip"), base.with_name(base.name + ".config.yml")
+
+    env = make_training_env(args.env, int(n_envs), args.seed, hyperparams, env_kwargs)
+    try:
+        model = cls(env=env, seed=args.seed, tensorboard_log=args.tensorboard_log, verbose=args.verbose, **hyperparams)
+    except (TypeError, ValueError) as error:
+        raise CLIError(f"{cls.__name__}: {error}") from error
+
+    threshold = args.episode_length_threshold
+    if threshold is None:
+        threshold = PAPER_THRESHOLDS.get(args.env)
+    callbacks: list[BaseCallback] = [
+        LearnerStatsCallback(log_freq=args.stats_freq),
+        HParamCallback(hparams={"env": args.env, "seed": args.seed, "n_envs": n_envs, "total_timesteps": total_timesteps}),
+    ]
+    if hasattr(type(model), "tree_model") and model.grid.n_dims == 2:
+        callbacks.append(TreePartitionImageCallback(freq=args.image_freq))
+    threshold_callback = None
+    if threshold:
+        threshold_callback = EpisodesToThresholdCallback(
+            threshold, window=args.threshold_window, stop_on_threshold=args.stop_at_threshold
+        )
+        callbacks.append(threshold_callback)
+    if args.eval_freq > 0:
+        eval_dir = base.with_name(base.name + "_eval")
+        callbacks.append(
+            EvalCallback(
+                make_eval_env(model, args.env, args.seed + 1_000, env_kwargs),
+                eval_freq=max(args.eval_freq // int(n_envs), 1),
+                n_eval_episodes=args.eval_episodes,
+                log_path=str(eval_dir),
+                best_model_save_path=str(eval_dir),
+                deterministic=True,
+                verbose=args.verbose,
+            )
+        )
+
+    config: dict[str, Any] = {
+        "run_name": run_name,
+        "command": command,
+        "algo": args.algo,
+        "algo_class": cls.__name__,
+        "env": args.env,
+        "hyperparams_file": str(path.resolve()) if path else None,
+        "hyperparams_given": hyperparams,
+        "hyperparams": algorithm_hyperparameters(model),
+        "env_kwargs": env_kwargs,
+        "seed": args.seed,
+        "n_envs": n_envs,
+        "total_timesteps": total_timesteps,
+        "tensorboard_log": args.tensorboard_log,
+        "log_interval": args.log_interval,
+        "eval_freq": args.eval_freq,
+        "eval_episodes": args.eval_episodes,
+        "episode_length_threshold": threshold,
+        "threshold_window": args.threshold_window,
+        "model_path": str(model_path),
+        "working_directory": os.getcwd(),
+        "versions": versions(),
+        "started_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "status": "running",
+    }
+    # Written before training: a crash still leaves the configuration behind.
+    write_config(config_path, config)
+    print(f"run {run_name}: {cls.__name__} on {args.env}, {total_timesteps} timesteps; configuration in {config_path}")
+    start = time.perf_counter()
+    status = "finished"
+    try:
+        model.learn(
+            total_timesteps,
+            callback=callbacks,
+            log_interval=args.log_interval,
+            tb_log_name=run_name,
+            progress_bar=args.progress_bar,
+        )
+    except KeyboardInterrupt:
+        status = "interrupted"
+        print("interrupted: saving the model learnt so far", file=sys.stderr)
+    except Exception as error:
+        config.update({"status": "failed", "error": f"{type(error).__name__}: {error}"})
+        write_config(config_path, config)
+        raise
+    wall_time = time.perf_counter() - start
+    model.save(model_path)
+    config.update(
+        {
+            "status": status,
+            "tensorboard_run": model.logger.get_dir() if args.tensorboard_log else None,
+            "result": {
+                "num_timesteps": int(model.num_timesteps),
+                "episodes": int(model._episode_num),
+                "wall_time_s": round(wall_time, 3),
+                "timesteps_per_s": round(model.num_timesteps / wall_time) if wall_time > 0 else None,
+                "episodes_to_threshold": threshold_callback.episodes_to_threshold if threshold_callback else None,
+            },
+        }
+    )
+    write_config(config_path, config)
+    print(f"saved {model_path} ({model.num_timesteps} timesteps, {model._episode_num} episodes, {wall_time:.1f} s)")
+    if args.tensorboard_log:
+        print(f"watch it: tensorboard --logdir {args.tensorboard_log}")
+    return model
+
+
+def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, command: str) -> int:
+    values = {field.name: getattr(namespace, field.name) for field in dataclasses.fields(TrainArgs)}
+    try:
+        train(TrainArgs(**values), command=command)
+    except CLIError as error:
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
+    """The ``sb3-ertsq`` console command (``sb3-ertsq train ...``).
+
+    :param argv: the arguments after the program name (default: ``sys.argv[1:]``)
+    :param prog: the program name shown in messages and in the saved command line
+    :return: the exit status (usage errors exit with status 2, as argparse does)
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(prog)
+    namespace = parser.parse_args(argv)
+    return _run_train(namespace.command_parser, namespace, shlex.join([prog, *argv]))
+
+
+def train_main(argv: Sequence[str] | None = None, prog: str = "train.py") -> int:
+    """``sb3-ertsq train`` as a program of its own (``python scripts/train.py ...``).
+
+    :param argv: the arguments after the program name (default: ``sys.argv[1:]``)
+    :param prog: the program name shown in messages and in the saved command line
+    :return: the exit status
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(prog=prog, description=TRAIN_DESCRIPTION)
+    add_dataclass_arguments(parser, TrainArgs)
+    return _run_train(parser, parser.parse_args(argv), shlex.join([prog, *argv]))
+
+
+__all__ = [
+    "ALGORITHMS",
+    "PAPER_THRESHOLDS",
+    "CLIError",
+    "TrainArgs",
+    "algorithm_class",
+    "allowed_hyperparameters",
+    "build_parser",
+    "default_hyperparams_file",
+    "hyperparams_dirs",
+    "load_hyperparams",
+    "main",
+    "parse_overrides",
+    "resolve_hyperparams",
+    "train",
+    "train_main",
+]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
