@@ -206,7 +206,8 @@ class TabularAlgorithm(BaseAlgorithm):
 
     # ------------------------------------------------------------------ the per-step kernel
     def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        """The compiled step of this algorithm and its arguments after the common ones.
+        """The compiled step of this algorithm and its arguments after the common ones (or all its scalars, for
+        subclasses that bind their arrays themselves in :meth:`_bind_kernel`).
 
         The kernel is called once per env step as ``kernel(q, rng, stats, state, cell, actions, next_state, next_cell,
         reset_state, reset_cell, rewards, terminated, *extra)``: it learns from the transition, plans, advances

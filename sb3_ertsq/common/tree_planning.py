@@ -8,12 +8,15 @@ ERTS-Q, uniformly random for tree-based Dyna-Q.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numba as nb
 import numpy as np
 import torch as th
+from numba.core import types
+from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common import state_memory, tree_model
@@ -21,12 +24,18 @@ from sb3_ertsq.common.discretizer import cell_of
 from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES, q_update
 from sb3_ertsq.common.policies import TabularPolicy
-from sb3_ertsq.common.state_memory import StateMemory, state_memory_record
+from sb3_ertsq.common.state_memory import N_SEEN, StateMemory, state_memory_draw, state_memory_record
 from sb3_ertsq.common.tabular import TabularAlgorithm
+from sb3_ertsq.common.transitions import TransitionSource
 from sb3_ertsq.common.tree_model import (
+    LEFT,
+    RIGHT,
+    SPLIT_DIM,
     SPLIT_RULES,
+    SPLIT_VALUE,
     TreeModel,
     tree_add_sample,
+    tree_count_planning,
     tree_predict_leaf,
     tree_split_key,
     tree_try_split,
@@ -34,68 +43,100 @@ from sb3_ertsq.common.tree_model import (
 from sb3_ertsq.common.validation import check_choice, check_int, check_real
 
 
+@structref.register
+class PlanningArraysType(types.StructRef):
+    def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class PlanningArrays(structref.StructRefProxy):
+    """Every array one learning step of ERTSQ / TreeDynaQ touches, handed to the compiled kernel as one argument.
+
+    numba unboxes each array argument on every call (~70 ns apiece); these ~30 arrays as separate arguments would
+    cost more than the whole planning. Fields (n env copies, d dims, A actions, S cells):
+
+    - the step's buffers: ``q`` (S, A), ``rng``, ``stats``, ``state`` (n, d), ``cell``, ``actions``, ``next_state``,
+      ``next_cell``, ``reset_state``, ``reset_cell``, ``rewards``, ``terminated`` (see ``TabularAlgorithm._step_kernel``);
+    - the tree model's seven arrays (``sb3_ertsq.common.tree_model``): ``node_int`` ... ``params``;
+    - I_R (``sb3_ertsq.common.state_memory``): ``ir_rows``, ``ir_table``, ``ir_meta``, and ``leaf_cache`` (the leaf each
+      recorded state was last found in, :func:`recorded_state_leaf`);
+    - the grid of discrete(·): ``low``, ``high``, ``bins``; scratch vectors ``mu``, ``next_point`` (d,);
+    - ``delta_q`` (S, A): ΔQ of eq. 13, |δ| of each pair's latest update.
+    """
+
+
+PLANNING_FIELDS = (
+    "q", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state", "reset_cell", "rewards",
+    "terminated", "node_int", "node_float", "leaf_stats", "sample_int", "sample_float", "meta", "params", "ir_rows",
+    "ir_table", "ir_meta", "leaf_cache", "low", "high", "bins", "mu", "next_point", "delta_q",
+)  # fmt: skip
+structref.define_proxy(PlanningArrays, PlanningArraysType, PLANNING_FIELDS)
+
+
 @nb.njit(cache=True, error_model="numpy")
-def learn_model(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    ir_rows: np.ndarray,
-    ir_table: np.ndarray,
-    ir_meta: np.ndarray,
-    rng: np.ndarray,
-    state: np.ndarray,
-    actions: np.ndarray,
-    next_state: np.ndarray,
-    rewards: np.ndarray,
-    terminated: np.ndarray,
-) -> None:
+def learn_model(a: Any) -> None:
     """Algorithm 2, steps 4 and 7, for every env copy: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree."""
-    for k in range(state.shape[0]):
-        state_memory_record(ir_rows, ir_table, ir_meta, state[k], rng)
+    for k in range(a.state.shape[0]):
+        n_seen = a.ir_meta[N_SEEN]
+        row = state_memory_record(a.ir_rows, a.ir_table, a.ir_meta, a.state[k], a.rng)
+        if row >= 0 and a.ir_meta[N_SEEN] != n_seen:
+            # a new state in this row: its leaf is found again from the root
+            a.leaf_cache[row] = 0
         # Update-TreeModel (Algorithm 3), as tree_insert but spelled out: a call that holds the rare split inside
         # would cost numba's reference counting of the seven arrays on every step.
-        tree = (node_int, node_float, leaf_stats, sample_int, sample_float, meta, params)
-        leaf = tree_add_sample(*tree, state[k], actions[k], next_state[k], rewards[k], terminated[k])
-        if tree_split_key(leaf_stats, params, leaf, actions[k]) >= 0:
-            tree_try_split(*tree, leaf, actions[k])
+        tree = (a.node_int, a.node_float, a.leaf_stats, a.sample_int, a.sample_float, a.meta, a.params)
+        leaf = tree_add_sample(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
+        if tree_split_key(a.leaf_stats, a.params, leaf, a.actions[k]) >= 0:
+            tree_try_split(*tree, leaf, a.actions[k])
 
 
 @nb.njit(cache=True, error_model="numpy")
-def simulated_update(
-    q: np.ndarray,
-    leaf_stats: np.ndarray,
-    params: np.ndarray,
-    leaf: int,
-    point: np.ndarray,
-    s: int,
-    action: int,
-    low: np.ndarray,
-    high: np.ndarray,
-    bins: np.ndarray,
-    mu: np.ndarray,
-    next_point: np.ndarray,
-    learning_rate: float,
-    gamma: float,
-    stats: np.ndarray,
-) -> float:
+def recorded_state_leaf(
+    node_int: np.ndarray, node_float: np.ndarray, leaf_cache: np.ndarray, row: int, point: np.ndarray
+) -> int:
+    """The leaf holding I_R's state ``row``, found from the leaf it was in last time.
+
+    Splits only ever refine a leaf, so that leaf is an ancestor of the current one and the walk down from it gives
+    exactly :func:`tree_lookup`'s answer — usually in zero steps instead of the tree's depth.
+    """
+    node = leaf_cache[row]
+    while node_int[node, LEFT] >= 0:
+        if point[node_int[node, SPLIT_DIM]] <= node_float[node, SPLIT_VALUE]:
+            node = node_int[node, LEFT]
+        else:
+            node = node_int[node, RIGHT]
+    leaf_cache[row] = node
+    return node
+
+
+@nb.njit(cache=True, error_model="numpy")
+def draw_recorded_state(a: Any) -> tuple[int, int, int]:
+    """Algorithm 4, step 2: a state i_t drawn uniformly from I_R, as (row, its leaf, s_t = discrete(i_t))."""
+    row = state_memory_draw(a.ir_meta, a.rng)
+    point = a.ir_rows[row]
+    return row, recorded_state_leaf(a.node_int, a.node_float, a.leaf_cache, row, point), cell_of(point, a.low, a.high, a.bins)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def simulated_update(a: Any, row: int, leaf: int, s: int, action: int, learning_rate: float, gamma: float) -> None:
     """Algorithm 4, steps 4-6: predict (μ, r̄) for (i_t, ã), i_{t+1} = i_t + μ (eq. 17), eq. 3 on the cells.
 
-    Returns |δ|, or -1.0 when the leaf holds no sample of ã (nothing is known to simulate: no update).
+    The planning step is counted for eq. 13 either way; when the leaf holds no sample of ã nothing is known to
+    simulate, and no Q-update is made.
     """
-    known, reward, terminal = tree_predict_leaf(leaf_stats, params, leaf, action, mu)
+    tree_count_planning(a.node_int, leaf, action)
+    known, reward, terminal = tree_predict_leaf(a.leaf_stats, a.params, leaf, action, a.mu)
     if not known:
-        return -1.0
+        return
+    point = a.ir_rows[row]
     for d in range(point.shape[0]):
         # eq. 17, kept inside the state space
-        next_point[d] = min(max(point[d] + mu[d], low[d]), high[d])
-    delta = q_update(q, s, action, reward, cell_of(next_point, low, high, bins), terminal, learning_rate, gamma)
-    stats[STAT_PLANNING_TD] += abs(delta)
-    stats[STAT_PLANNING_UPDATES] += 1.0
-    return abs(delta)
+        a.next_point[d] = min(max(point[d] + a.mu[d], a.low[d]), a.high[d])
+    s_next = cell_of(a.next_point, a.low, a.high, a.bins)
+    delta = q_update(a.q, s, action, reward, s_next, terminal, learning_rate, gamma)
+    a.delta_q[s, action] = abs(delta)
+    a.stats[STAT_PLANNING_TD] += abs(delta)
+    a.stats[STAT_PLANNING_UPDATES] += 1.0
 
 
 class TreeModelAlgorithm(TabularAlgorithm):
@@ -204,6 +245,8 @@ class TreeModelAlgorithm(TabularAlgorithm):
             self.learner_state.add(f"tree_{name}", array)
         for name, array in StateMemory(self.grid.n_dims, self.state_memory).arrays().items():
             self.learner_state.add(f"recorded_states_{name}", array)
+        # ΔQ(s, a): |δ| of the pair's latest update, real or simulated (eq. 13 reads it; kept by both methods)
+        self.learner_state.add("delta_q", np.zeros((self.grid.n_cells, self.n_actions)))
 
     @property
     def tree_model(self) -> TreeModel:
@@ -226,9 +269,36 @@ class TreeModelAlgorithm(TabularAlgorithm):
                 problems.append(f"the {what.replace('_', ' ')} is inconsistent: {error}")
         return problems
 
-    def _tree_kernel_args(self) -> tuple[Any, ...]:
-        """The tree's arrays, I_R's arrays, the grid and two (d,) scratch vectors, in the kernels' order."""
+    def _bind_kernel(
+        self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
+    ) -> Callable[[], None]:
+        kernel, scalars = self._step_kernel()
         grid = self.grid
         tree = tuple(self._array(f"tree_{name}") for name in tree_model.ARRAY_NAMES)
         recorded = tuple(self._array(f"recorded_states_{name}") for name in state_memory.ARRAY_NAMES)
-        return (*tree, *recorded, grid.low, grid.high, grid.bins, np.zeros(grid.n_dims), np.zeros(grid.n_dims))
+        # The leaf cache is derived state: it starts at the root on every learn() call and is never saved.
+        leaf_cache = np.zeros(self.state_memory, dtype=np.int64)
+        arrays = PlanningArrays(
+            self.policy.q_table,
+            self._array("rng_state"),
+            self._array("stats"),
+            state,
+            cell,
+            actions,
+            source.next_state,
+            source.next_cell,
+            source.reset_state,
+            source.reset_cell,
+            source.rewards,
+            source.terminated,
+            *tree,
+            *recorded,
+            leaf_cache,
+            grid.low,
+            grid.high,
+            grid.bins,
+            np.zeros(grid.n_dims),
+            np.zeros(grid.n_dims),
+            self._array("delta_q"),
+        )
+        return functools.partial(kernel, arrays, *scalars)

@@ -4,18 +4,15 @@ from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import numba as nb
-import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.action_selection import select_action_row
-from sb3_ertsq.common.discretizer import cell_of
 from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking
 from sb3_ertsq.common.policies import TabularPolicy
-from sb3_ertsq.common.state_memory import state_memory_draw
-from sb3_ertsq.common.tree_model import PLAN_COUNT, PLAN_COUNT_A, tree_count_planning, tree_lookup
-from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, learn_model, simulated_update
+from sb3_ertsq.common.tree_model import PLAN_COUNT, PLAN_COUNT_A
+from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, draw_recorded_state, learn_model, simulated_update
 from sb3_ertsq.common.validation import check_real
 
 SelfERTSQ = TypeVar("SelfERTSQ", bound="ERTSQ")
@@ -23,34 +20,7 @@ SelfERTSQ = TypeVar("SelfERTSQ", bound="ERTSQ")
 
 @nb.njit(cache=True, error_model="numpy")
 def erts_q_step(
-    q: np.ndarray,
-    rng: np.ndarray,
-    stats: np.ndarray,
-    state: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    next_state: np.ndarray,
-    next_cell: np.ndarray,
-    reset_state: np.ndarray,
-    reset_cell: np.ndarray,
-    rewards: np.ndarray,
-    terminated: np.ndarray,
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    ir_rows: np.ndarray,
-    ir_table: np.ndarray,
-    ir_meta: np.ndarray,
-    low: np.ndarray,
-    high: np.ndarray,
-    bins: np.ndarray,
-    mu: np.ndarray,
-    next_point: np.ndarray,
-    delta_q: np.ndarray,
+    a: Any,
     planning_steps: int,
     learning_rate: float,
     gamma: float,
@@ -58,46 +28,32 @@ def erts_q_step(
     exploration_weight: float,
     unvisited_count: float,
 ) -> None:
+    """One real step of ERTS-Q over the arrays ``a`` (a :class:`PlanningArrays`)."""
     # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
-    real_updates_tracking(q, cell, actions, rewards, next_cell, terminated, learning_rate, gamma, stats, delta_q)
-    # steps 4 and 7: i_t into I_R, the transition into the tree model
-    learn_model(
-        node_int,
-        node_float,
-        leaf_stats,
-        sample_int,
-        sample_float,
-        meta,
-        params,
-        ir_rows,
-        ir_table,
-        ir_meta,
-        rng,
-        state,
-        actions,
-        next_state,
-        rewards,
-        terminated,
+    real_updates_tracking(
+        a.q, a.cell, a.actions, a.rewards, a.next_cell, a.terminated, learning_rate, gamma, a.stats, a.delta_q
     )
+    # steps 4 and 7: i_t into I_R, the transition into the tree model
+    learn_model(a)
     # step 8: Algorithm 4, T planning updates per real step
-    for _ in range(planning_steps * state.shape[0]):
+    for _ in range(planning_steps * a.state.shape[0]):
         # Algorithm 4, step 2: i_t drawn from I_R
-        point = ir_rows[state_memory_draw(ir_meta, rng)]
-        leaf = tree_lookup(node_int, node_float, point)
-        s = cell_of(point, low, high, bins)
+        row, leaf, s = draw_recorded_state(a)
         # step 3: the action selection function, eq. 13
         action = select_action_row(
-            delta_q[s], node_int, leaf, PLAN_COUNT_A, node_int[leaf, PLAN_COUNT], exploration_weight, unvisited_count, rng
+            a.delta_q[s],
+            a.node_int,
+            leaf,
+            PLAN_COUNT_A,
+            a.node_int[leaf, PLAN_COUNT],
+            exploration_weight,
+            unvisited_count,
+            a.rng,
         )
-        tree_count_planning(node_int, leaf, action)
         # steps 4-6
-        delta = simulated_update(
-            q, leaf_stats, params, leaf, point, s, action, low, high, bins, mu, next_point, learning_rate, gamma, stats
-        )
-        if delta >= 0.0:
-            delta_q[s, action] = delta
-    advance(state, cell, reset_state, reset_cell)
-    epsilon_greedy(q, cell, exploration_rate, rng, actions)
+        simulated_update(a, row, leaf, s, action, learning_rate, gamma)
+    advance(a.state, a.cell, a.reset_state, a.reset_cell)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
 
 
 class ERTSQ(TreeModelAlgorithm):
@@ -193,19 +149,12 @@ class ERTSQ(TreeModelAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _setup_learner_state(self) -> None:
-        super()._setup_learner_state()
-        # ΔQ(s, a) of eq. 13: |δ| of the pair's latest update, real or simulated
-        self.learner_state.add("delta_q", np.zeros((self.grid.n_cells, self.n_actions)))
-
     def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
         return erts_q_step, (
-            *self._tree_kernel_args(),
-            self._array("delta_q"),
             self.planning_steps,
             self.beta,
             self.gamma,
-            self.exploration_rate,  # type: ignore[arg-type]
+            self.exploration_rate,
             self.exploration_weight,
             self.unvisited_count,
         )

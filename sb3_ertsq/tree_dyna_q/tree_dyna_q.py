@@ -4,89 +4,33 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numba as nb
-import numpy as np
 
-from sb3_ertsq.common.discretizer import cell_of
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates
+from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking
 from sb3_ertsq.common.rng import randint
-from sb3_ertsq.common.state_memory import state_memory_draw
-from sb3_ertsq.common.tree_model import tree_count_planning, tree_lookup
-from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, learn_model, simulated_update
+from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, draw_recorded_state, learn_model, simulated_update
 
 SelfTreeDynaQ = TypeVar("SelfTreeDynaQ", bound="TreeDynaQ")
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_dyna_q_step(
-    q: np.ndarray,
-    rng: np.ndarray,
-    stats: np.ndarray,
-    state: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    next_state: np.ndarray,
-    next_cell: np.ndarray,
-    reset_state: np.ndarray,
-    reset_cell: np.ndarray,
-    rewards: np.ndarray,
-    terminated: np.ndarray,
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    ir_rows: np.ndarray,
-    ir_table: np.ndarray,
-    ir_meta: np.ndarray,
-    low: np.ndarray,
-    high: np.ndarray,
-    bins: np.ndarray,
-    mu: np.ndarray,
-    next_point: np.ndarray,
-    planning_steps: int,
-    learning_rate: float,
-    gamma: float,
-    exploration_rate: float,
-) -> None:
-    # Algorithm 2, step 6: eq. 3 on the real transition
-    real_updates(q, cell, actions, rewards, next_cell, terminated, learning_rate, gamma, stats)
-    # steps 4 and 7: i_t into I_R, the transition into the tree model
-    learn_model(
-        node_int,
-        node_float,
-        leaf_stats,
-        sample_int,
-        sample_float,
-        meta,
-        params,
-        ir_rows,
-        ir_table,
-        ir_meta,
-        rng,
-        state,
-        actions,
-        next_state,
-        rewards,
-        terminated,
+def tree_dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> None:
+    """One real step of tree-based Dyna-Q over the arrays ``a`` (a :class:`PlanningArrays`)."""
+    # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ
+    real_updates_tracking(
+        a.q, a.cell, a.actions, a.rewards, a.next_cell, a.terminated, learning_rate, gamma, a.stats, a.delta_q
     )
+    # steps 4 and 7: i_t into I_R, the transition into the tree model
+    learn_model(a)
     # step 8: T planning updates per real step
-    n_actions = q.shape[1]
-    for _ in range(planning_steps * state.shape[0]):
+    for _ in range(planning_steps * a.state.shape[0]):
         # Algorithm 4, step 2: i_t drawn from I_R
-        point = ir_rows[state_memory_draw(ir_meta, rng)]
-        leaf = tree_lookup(node_int, node_float, point)
-        s = cell_of(point, low, high, bins)
+        row, leaf, s = draw_recorded_state(a)
         # step 3 of ref. [27]: a uniformly random action
-        action = randint(rng, n_actions)
-        tree_count_planning(node_int, leaf, action)
+        action = randint(a.rng, a.q.shape[1])
         # steps 4-6
-        simulated_update(
-            q, leaf_stats, params, leaf, point, s, action, low, high, bins, mu, next_point, learning_rate, gamma, stats
-        )
-    advance(state, cell, reset_state, reset_cell)
-    epsilon_greedy(q, cell, exploration_rate, rng, actions)
+        simulated_update(a, row, leaf, s, action, learning_rate, gamma)
+    advance(a.state, a.cell, a.reset_state, a.reset_cell)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
 
 
 class TreeDynaQ(TreeModelAlgorithm):
@@ -100,10 +44,4 @@ class TreeDynaQ(TreeModelAlgorithm):
     """
 
     def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        return tree_dyna_q_step, (
-            *self._tree_kernel_args(),
-            self.planning_steps,
-            self.beta,  # type: ignore[arg-type]
-            self.gamma,
-            self.exploration_rate,
-        )
+        return tree_dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)
