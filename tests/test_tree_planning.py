@@ -1,0 +1,30 @@
+"""The planning machinery shared by ERTSQ and TreeDynaQ."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sb3_ertsq.common.tree_model import TreeModel, tree_lookup
+from sb3_ertsq.common.tree_planning import recorded_state_leaf
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 3))
+def test_leaf_cache_agrees_with_lookup_while_the_tree_splits(seed, n_dims):
+    """The cached walk finds the same leaf as a lookup from the root, however the tree split in between."""
+    rng = np.random.default_rng(seed)
+    model = TreeModel(n_dims, 2, np.zeros(n_dims), np.ones(n_dims), 0.05, 4, 0.01, 0.01, memory=400, max_leaves=64)
+    points = rng.uniform(0, 1, size=(50, n_dims))
+    cache = np.zeros(len(points), dtype=np.int64)
+    for _ in range(40):
+        for _ in range(25):
+            state = rng.uniform(0, 1, n_dims)
+            # Δi depends on the region, so leaves keep splitting
+            model.insert(state, int(rng.integers(2)), state + np.where(state > 0.5, 0.2, -0.1), float(state[0] > 0.3), False)
+        for row in rng.integers(len(points), size=10):
+            expected = tree_lookup(model.node_int, model.node_float, points[row])
+            assert recorded_state_leaf(model.node_int, model.node_float, cache, int(row), points[row]) == expected
+            assert cache[row] == expected
+    assert model.n_leaves > 1
