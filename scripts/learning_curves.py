@@ -15,8 +15,9 @@ import json
 import multiprocessing
 import sys
 import time
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
@@ -24,11 +25,18 @@ import yaml
 from sb3_ertsq.common.protocol import RoundResult, bootstrap_episodes_to_threshold, mean_curve_with_ci, run_round
 
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
-CLASS_NAMES = {"qlearning": "QLearning", "erqlearning": "ERQLearning", "dynaq": "DynaQ", "treedynaq": "TreeDynaQ",
-               "ertsq": "ERTSQ"}
+CLASS_NAMES = {
+    "qlearning": "QLearning",
+    "erqlearning": "ERQLearning",
+    "dynaq": "DynaQ",
+    "treedynaq": "TreeDynaQ",
+    "ertsq": "ERTSQ",
+}
 # The paper's protocol per env: threshold (section 4), episode cap, episodes per round.
-PROTOCOL = {"MountainCarEnv-v0": {"threshold": 600, "max_steps": 2000, "episodes": 200},
-            "MazeEnv-v0": {"threshold": 1000, "max_steps": 5000, "episodes": 500}}
+PROTOCOL = {
+    "MountainCarEnv-v0": {"threshold": 600, "max_steps": 2000, "episodes": 200},
+    "MazeEnv-v0": {"threshold": 1000, "max_steps": 5000, "episodes": 500},
+}
 
 
 def paper_hyperparams(algo: str, env_id: str, overrides: dict[str, Any]) -> dict[str, Any]:
@@ -40,29 +48,63 @@ def paper_hyperparams(algo: str, env_id: str, overrides: dict[str, Any]) -> dict
     return settings
 
 
-def _run(job: tuple[str, str, dict[str, Any], int, int, int]) -> RoundResult:
+# One round: (algo key, env id, settings, episodes, seed, max episode steps).
+RoundJob = tuple[str, str, dict[str, Any], int, int, int]
+_T = TypeVar("_T")
+_R = TypeVar("_R")
+
+
+def run_round_job(job: RoundJob) -> RoundResult:
+    """Run one round described by ``job`` (a module-level function, so a process pool can pickle it)."""
     algo, env_id, settings, episodes, seed, max_steps = job
     return run_round(CLASS_NAMES[algo], env_id, settings, episodes, seed, max_steps)
 
 
-def run_method(algo: str, env_id: str, settings: dict[str, Any], rounds: int, episodes: int, seed: int,
-               workers: int) -> list[RoundResult]:
+def parallel_map(
+    function: Callable[[_T], _R], jobs: Sequence[_T], workers: int, on_result: Callable[[int, _R], None] | None = None
+) -> list[_R]:
+    """``[function(job) for job in jobs]`` in ``workers`` forkserver processes (in this process if workers <= 1).
+
+    Jobs are handed out one at a time, so long and short jobs balance; results come back in job order, and
+    ``on_result(index, result)`` is called as each one arrives (for progress reports).
+    """
+    if workers <= 1:
+        return _collect(map(function, jobs), on_result)
+    with multiprocessing.get_context("forkserver").Pool(workers) as pool:
+        return _collect(pool.imap(function, jobs, chunksize=1), on_result)
+
+
+def _collect(stream: Iterable[_R], on_result: Callable[[int, _R], None] | None) -> list[_R]:
+    results: list[_R] = []
+    for index, result in enumerate(stream):
+        results.append(result)
+        if on_result is not None:
+            on_result(index, result)
+    return results
+
+
+def run_method(
+    algo: str, env_id: str, settings: dict[str, Any], rounds: int, episodes: int, seed: int, workers: int
+) -> list[RoundResult]:
     """``rounds`` independent rounds (seeds seed, seed+1, ...), in ``workers`` processes."""
     max_steps = PROTOCOL[env_id]["max_steps"]
     jobs = [(algo, env_id, settings, episodes, seed + k, max_steps) for k in range(rounds)]
-    if workers <= 1:
-        return [_run(job) for job in jobs]
-    with multiprocessing.get_context("forkserver").Pool(workers) as pool:
-        return pool.map(_run, jobs)
+    return parallel_map(run_round_job, jobs, workers)
 
 
 def summarize(algo: str, results: list[RoundResult], threshold: float) -> dict[str, Any]:
     lengths = np.stack([r.lengths for r in results])
     point, low, high = bootstrap_episodes_to_threshold(lengths, threshold)
     mean, half = mean_curve_with_ci(lengths)
-    summary: dict[str, Any] = {"algo": algo, "rounds": len(results), "episodes": lengths.shape[1],
-                               "episodes_to_threshold": point, "ci95": [low, high], "mean_curve": mean.tolist(),
-                               "ci95_half_width": half.tolist()}
+    summary: dict[str, Any] = {
+        "algo": algo,
+        "rounds": len(results),
+        "episodes": lengths.shape[1],
+        "episodes_to_threshold": point,
+        "ci95": [low, high],
+        "mean_curve": mean.tolist(),
+        "ci95_half_width": half.tolist(),
+    }
     leaves = [r.extra["n_leaves"] for r in results if "n_leaves" in r.extra]
     if leaves:
         summary["mean_leaves"] = float(np.mean(leaves))
@@ -70,8 +112,10 @@ def summarize(algo: str, results: list[RoundResult], threshold: float) -> dict[s
 
 
 def format_table(env_id: str, summaries: list[dict[str, Any]], threshold: float) -> str:
-    lines = [f"| method | episodes to ≤ {threshold:g} steps | 95% CI | mean leaves | rounds × episodes |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"| method | episodes to ≤ {threshold:g} steps | 95% CI | mean leaves | rounds × episodes |",
+        "|---|---|---|---|---|",
+    ]
     for s in summaries:
         never = s["episodes_to_threshold"] > s["episodes"]
         point = f"> {s['episodes']}" if never else f"{s['episodes_to_threshold']:.0f}"
@@ -133,13 +177,17 @@ def main(argv: list[str] | None = None) -> int:
     summaries = []
     for algo in args.algos:
         start = time.perf_counter()
-        results = run_method(algo, args.env, paper_hyperparams(algo, args.env, overrides), rounds, episodes, args.seed,
-                             args.workers)
+        results = run_method(
+            algo, args.env, paper_hyperparams(algo, args.env, overrides), rounds, episodes, args.seed, args.workers
+        )
         summary = summarize(algo, results, protocol["threshold"])
         summary["seconds"] = time.perf_counter() - start
         summaries.append(summary)
-        print(f"{algo}: episodes to threshold {summary['episodes_to_threshold']:.0f} "
-              f"(95% CI {summary['ci95'][0]:.0f}-{summary['ci95'][1]:.0f}), {summary['seconds']:.1f} s", flush=True)
+        print(
+            f"{algo}: episodes to threshold {summary['episodes_to_threshold']:.0f} "
+            f"(95% CI {summary['ci95'][0]:.0f}-{summary['ci95'][1]:.0f}), {summary['seconds']:.1f} s",
+            flush=True,
+        )
     table = format_table(args.env, summaries, protocol["threshold"])
     print(table)
     if args.output is not None:

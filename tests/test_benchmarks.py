@@ -1,0 +1,58 @@
+"""Smoke test of the speed benchmark: `--quick` runs every case and writes a row for each (no timing is checked)."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "bench_speed.py"
+
+
+def _load_benchmark() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("bench_speed", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    # dataclasses look the module up in sys.modules while the file runs
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_quick_run_writes_every_case(tmp_path: Path) -> None:
+    """`bench_speed.py --quick --output X` exits 0 and X has one result row per case, the machine, ratios and targets."""
+    output = tmp_path / "bench.md"
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--output", str(output)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    text = output.read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    cases = _load_benchmark().make_cases(1.0, tmp_path)
+    assert len({(case.label, case.env_id) for case in cases}) == len(cases)
+    for case in cases:
+        assert any(row.startswith(f"| {case.label} | `{case.env_id}` |") for row in rows), (case.label, case.env_id)
+    for heading in ("## Machine", "## Ratios", "## Targets", "## How measured", "Quick smoke run"):
+        assert heading in text
+    assert "QLearning / DQN" in text
+    assert text.count("**PASS**") + text.count("**MISS**") == 4
+
+
+def test_quick_does_not_overwrite_the_report(tmp_path: Path) -> None:
+    """--quick alone writes no report; a full run writes docs/benchmarks.md; --output wins in both modes."""
+    bench = _load_benchmark()
+    assert bench.report_path(bench.parse_args(["--quick"])) is None
+    assert bench.report_path(bench.parse_args([])) == ROOT / "docs" / "benchmarks.md"
+    target = tmp_path / "b.md"
+    assert bench.report_path(bench.parse_args(["--quick", "--output", str(target)])) == target
+    assert bench.report_path(bench.parse_args(["--output", str(target)])) == target
