@@ -44,10 +44,10 @@ def check_actions(actions: Any, space: spaces.Discrete, n_envs: int) -> np.ndarr
             f"invalid actions {actions!r} for action space {space}: expected shape ({n_envs},) "
             f"(one action per env copy), got shape {array.shape}"
         )
-    bad = np.flatnonzero((array < space.start) | (array >= space.start + space.n))
-    if bad.size:
-        k = int(bad[0])
-        raise ValueError(
-            f"invalid action {int(array[k])} for env copy {k} (actions {actions!r}): outside action space {space}"
-        )
+    # A plain loop over Python ints: numpy's vectorized checks cost microseconds on arrays this small.
+    low = int(space.start)
+    high = low + int(space.n)
+    for k, value in enumerate(array.tolist()):
+        if not low <= value < high:
+            raise ValueError(f"invalid action {value} for env copy {k} (actions {actions!r}): outside action space {space}")
     return array.astype(np.int64)
