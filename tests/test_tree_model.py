@@ -83,6 +83,7 @@ def cases(draw: st.DrawFn, max_inserts: int = 200) -> Case:
     noisy = gen.random(n) < 0.3
     noise = gen.integers(-2, 3, size=(n, n_dims)) / 4 if exact else gen.normal(0, 0.3, size=(n, n_dims))
     delta = delta + noisy[:, None] * noise
+    # multiples of 0.5 in both modes: reward sums are exact (reference_split relies on it)
     rewards = np.where(region == 1, 1.0, -1.0) * (actions % 2) + (gen.random(n) < 0.2) * 0.5
     terminals = gen.random(n) < 0.1
     return Case(config, states, actions, states + delta, rewards, terminals, exact)
@@ -202,25 +203,61 @@ def purity(n1: float, n2: float) -> float:
     return sum(n / total * math.log(n / total) for n in (n1, n2) if n > 0)
 
 
+# Rounding. With exact (dyadic) data every sum is exact, so the model's values equal these bit for bit and a
+# value exactly at a threshold is a real tie. Rewards are multiples of 0.5 in every case, so the reward sums, the
+# reward variance and the mean reward are exact in both modes too. MOR and USS values come from the samples' min
+# and max through the same float operations here and in the model. What is left, with continuous data, is the
+# variance of Δi (E[x²] - E[x]² cancels: a leaf of constant dynamics gets ~1e-16, or exactly 0, depending on the
+# order of the sums), the mean Δi of the classification and AOM's group means: a comparison with one of those
+# within TOL (equality included: 0 here may be 4e-16 there) can go either way in the model.
+TOL = 1e-9
+
+
 def reference_split(model: TreeModel, leaf: int, states, deltas, rewards, exact: bool) -> tuple[str, tuple | None]:
-    """("no" | "none" | "split" | "ambiguous", (dim, value)) for the samples of (leaf, a) after an insert."""
+    """("no" | "none" | "split" | "ambiguous", (dim, value)) for the samples of (leaf, a) after an insert.
+
+    A condition or a d_max that rounding can decide either way is followed both ways: the verdict is
+    "ambiguous" only if the outcome (split or not, and where) depends on it.
+    """
     cfg = model.config
     n = len(rewards)
     if not n > cfg["sample_threshold"]:
         return "no", None
-    near = (lambda v, t: 0 < abs(v - t) < 1e-9) if not exact else (lambda v, t: False)
+    close = (lambda v, t: abs(v - t) < TOL) if not exact else (lambda v, t: False)
+    t_s = cfg["state_variance_threshold"]
     var_d = [max(math.fsum(deltas[:, d] ** 2) / n - (math.fsum(deltas[:, d]) / n) ** 2, 0.0) for d in range(model.n_dims)]
     var_r = max(math.fsum(rewards**2) / n - (math.fsum(rewards) / n) ** 2, 0.0)
-    if any(near(v, cfg["state_variance_threshold"]) for v in var_d) or near(var_r, cfg["reward_variance_threshold"]):
-        return "ambiguous", None
-    cond2 = any(v > cfg["state_variance_threshold"] for v in var_d)
+    # condition 2 per dimension: surely above σ²_sth, or possibly (rounding)
+    maybe = [v > t_s or close(v, t_s) for v in var_d]
+    surely = [v > t_s and not close(v, t_s) for v in var_d]
     cond3 = var_r > cfg["reward_variance_threshold"]
-    if not (cond2 or cond3):
+    keys: list[int | None] = []  # classification by Δi_d (d), by reward (n_dims) or no split (None)
+    if any(maybe):
+        # d_max: the dimension of maximum variance, ties -> lower d; with continuous data any within TOL of the top
+        top = max(v for v, m in zip(var_d, maybe, strict=True) if m)
+        tied = [d for d in range(model.n_dims) if maybe[d] and (var_d[d] == top or close(var_d[d], top))]
+        keys += tied[:1] if exact else tied
+    if not any(surely):
+        keys.append(model.n_dims if cond3 else None)
+    outcomes = [_reference_outcome(model, leaf, states, deltas, rewards, exact, key) for key in keys]
+    # "no" and "none" both mean no split
+    if any(verdict == "ambiguous" for verdict, _ in outcomes) or len({(v == "split", c) for v, c in outcomes}) > 1:
+        return "ambiguous", None
+    return outcomes[0]
+
+
+def _reference_outcome(model: TreeModel, leaf: int, states, deltas, rewards, exact: bool, key: int | None):
+    """The split of (leaf, a) classified by ``key`` (Δi_key, or reward when key = n_dims; None: no split)."""
+    if key is None:
         return "no", None
+    cfg = model.config
+    close = (lambda v, t: abs(v - t) < TOL) if not exact else (lambda v, t: False)
     # Fig. 4: classify by Δi of the dimension of maximum variance, or by reward
-    values = deltas[:, int(np.argmax(var_d))] if cond2 else rewards
-    mean = math.fsum(values) / n
-    if not exact and np.any((np.abs(values - mean) < 1e-9) & (values != mean)):
+    values = deltas[:, key] if key < model.n_dims else rewards
+    if values.min() == values.max():
+        return "none", None  # one group is empty whatever the rounding of the mean
+    mean = math.fsum(values) / len(values)
+    if key < model.n_dims and any(close(v, mean) for v in values):
         return "ambiguous", None
     group2 = values > mean
     if group2.all() or not group2.any():
@@ -240,7 +277,8 @@ def reference_split(model: TreeModel, leaf: int, states, deltas, rewards, exact:
         else:
             split_values = [lo + (hi - lo) * z / 4 for z in (1, 2, 3)]
         for sv in split_values:
-            if not exact and np.any((np.abs(x - sv) < 1e-9) & (x != sv)):
+            # AOM's group means are rounded differently in the model: a sample or a box side at sv is a coin toss
+            if cfg["split_rule"] == "aom" and any(close(v, sv) for v in (*x, box_low[d], box_high[d])):
                 return "ambiguous", None
             left = x <= sv
             if left.any() and (~left).any() and box_low[d] < sv < box_high[d]:
@@ -254,7 +292,7 @@ def reference_split(model: TreeModel, leaf: int, states, deltas, rewards, exact:
     best = max(candidates, key=lambda c: (c[0], c[1], -c[2], -c[3]))
     if any(0 < abs(c[0] - best[0]) < 1e-9 for c in candidates):
         return "ambiguous", None
-    return "split", (best[2], best[3])
+    return "split", (best[2], float(best[3]))
 
 
 @settings(max_examples=80, deadline=None)
