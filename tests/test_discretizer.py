@@ -113,8 +113,14 @@ def test_wrapper_gives_state_and_cell_and_pickles():
 def test_terminal_observations_carry_both_forms():
     """Through DummyVecEnv and SubprocVecEnv workers, terminal observations hold state and cell, and the adapter reads them."""
     for vec_env_cls in (DummyVecEnv, SubprocVecEnv):
-        venv = make_vec_env("CartPole-v1", n_envs=2, seed=0, vec_env_cls=vec_env_cls, wrapper_class=DiscretizeObservation,
-                            wrapper_kwargs={"bins": 5, "bounds": ([-2.4, -3, -0.21, -3.5], [2.4, 3, 0.21, 3.5])})
+        venv = make_vec_env(
+            "CartPole-v1",
+            n_envs=2,
+            seed=0,
+            vec_env_cls=vec_env_cls,
+            wrapper_class=DiscretizeObservation,
+            wrapper_kwargs={"bins": 5, "bounds": ([-2.4, -3, -0.21, -3.5], [2.4, 3, 0.21, 3.5])},
+        )
         try:
             source = VecEnvTransitions(venv)
             venv.reset()
