@@ -159,7 +159,6 @@ class TabularAlgorithm(BaseAlgorithm):
         return UniformGrid(self._grid_bins, self._grid_low, self._grid_high)
 
     def _transient_reset(self) -> None:
-        self._views: dict[str, np.ndarray] = {}
         self._source: TransitionSource | None = None
         self._source_env: VecEnv | None = None
 
@@ -392,7 +391,6 @@ class TabularAlgorithm(BaseAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),
-            "_views",
             "_source",
             "_source_env",
             "_predict_rng",
