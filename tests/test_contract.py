@@ -305,3 +305,45 @@ def test_tensorboard_files(algo, tmp_path):
     assert len(lengths) >= 3
     assert [s.step for s in lengths] == sorted({s.step for s in lengths})
     assert all(np.isfinite(s.value) for s in lengths)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "name"),
+    [
+        ({"learning_rate": 0.0}, ValueError, "learning_rate"),
+        ({"learning_rate": lambda progress: 0.1}, TypeError, "learning_rate"),
+        ({"gamma": 1.5}, ValueError, "gamma"),
+        ({"exploration_rate": -0.1}, ValueError, "exploration_rate"),
+        ({"exploration_rate": "0.1"}, TypeError, "exploration_rate"),
+        ({"bins": 0}, ValueError, "bins"),
+        ({"bins": [10, 10, 10]}, ValueError, "bins"),
+        ({"bins": 2.5}, TypeError, "bins"),
+        ({"policy": "MlpPolicy"}, ValueError, "policy"),
+    ],
+)
+def test_bad_arguments_are_named(algo, kwargs, error, name):
+    """A bad constructor argument raises an error that names it."""
+    kwargs = dict(kwargs)
+    policy = kwargs.pop("policy", "TabularPolicy")
+    with pytest.raises(error, match=name):
+        algo(policy, "MazeEnv-v0", **kwargs)
+
+
+def test_algorithm_specific_bad_arguments():
+    """Each algorithm's own hyperparameters are validated with the parameter's name in the message."""
+    from sb3_ertsq import ERTSQ, DynaQ, ERQLearning, TreeDynaQ
+
+    cases = [
+        (DynaQ, {"planning_steps": -1}, "planning_steps"),
+        (ERQLearning, {"buffer_size": 0}, "buffer_size"),
+        (ERQLearning, {"replacement": "oldest"}, "replacement"),
+        (TreeDynaQ, {"split_rule": "gini"}, "split_rule"),
+        (TreeDynaQ, {"sample_threshold": 2.5}, "sample_threshold"),
+        (TreeDynaQ, {"state_variance_threshold": -1.0}, "state_variance_threshold"),
+        (ERTSQ, {"exploration_weight": 1.5}, "exploration_weight"),
+        (ERTSQ, {"unvisited_count": 1.0}, "unvisited_count"),
+        (ERTSQ, {"model_memory": 0}, "model_memory"),
+    ]
+    for cls, kwargs, name in cases:
+        with pytest.raises((ValueError, TypeError), match=name):
+            cls("MazeEnv-v0", **kwargs)
