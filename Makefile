@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 PYTEST_ARGS ?= -n 2 -q
 
-.PHONY: install train test lint type format check bench clean
+.PHONY: install train test lint type format check bench clean clean-numba
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -43,5 +43,9 @@ check: lint type test
 bench: install
 	$(BIN)/python benchmarks/bench_speed.py
 
-clean:
-	rm -rf $(VENV) .numba_cache .pytest_cache .mypy_cache .ruff_cache
+# numba's on-disk cache does not notice edits in other files that a cached kernel calls: clear it after editing kernels.
+clean-numba:
+	find . -path ./$(VENV) -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print -delete
+
+clean: clean-numba
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
