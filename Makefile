@@ -45,7 +45,7 @@ bench: install
 
 # numba's on-disk cache does not notice edits in other files that a cached kernel calls: clear it after editing kernels.
 clean-numba:
-	find . -path ./$(VENV) -prune -o \( -name "*.nbi" -o -name "*.nbc" \) -print -delete
+	find sb3_ertsq envs -name "*.nbi" -delete -o -name "*.nbc" -delete
 
 clean: clean-numba
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
