@@ -54,23 +54,8 @@ def select_action(
     :param nu: ν, the stand-in for C_Node(i,a) = 0
     :param rng: PRNG state (int64[4]), drawn from only when actions tie
     """
-    log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
-    best, n_best, chosen = -math.inf, 0, -1
-    for a in range(delta_q.shape[0]):
-        score = action_score(delta_q[a], leaf_action_counts[a], log_count, lam, nu)
-        if score > best:
-            best, n_best, chosen = score, 1, a
-        elif score == best:
-            # a uniform choice among the tied actions (reservoir sampling: the k-th replaces with probability 1/k)
-            n_best += 1
-            if randint(rng, n_best) == 0:
-                chosen = a
-    if n_best == 0:
-        # every score NaN: no preference
-        chosen = randint(rng, delta_q.shape[0])
-    # every array used last here, in one block: numba then drops the reference counting of the arguments
-    _ = delta_q.size + leaf_action_counts.size + rng.size
-    return chosen
+    counts = np.ascontiguousarray(leaf_action_counts).reshape((1, leaf_action_counts.shape[0]))
+    return select_action_row(delta_q, counts, 0, 0, leaf_count, lam, nu, rng)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -84,7 +69,7 @@ def select_action_row(
     nu: float,
     rng: np.ndarray,
 ) -> int:
-    """:func:`select_action` reading C_Node(i,a) in place at ``counts[row, first_col + a]``, without an array view.
+    """eq. 13 (:func:`select_action`) reading C_Node(i,a) in place at ``counts[row, first_col + a]``, without a view.
 
     With the tree model: ``select_action_row(dq, node_int, leaf, PLAN_COUNT_A, node_int[leaf, PLAN_COUNT], ...)``.
     The same draws as :func:`select_action` on the same counts.
@@ -96,11 +81,14 @@ def select_action_row(
         if score > best:
             best, n_best, chosen = score, 1, a
         elif score == best:
+            # a uniform choice among the tied actions (reservoir sampling: the k-th replaces with probability 1/k)
             n_best += 1
             if randint(rng, n_best) == 0:
                 chosen = a
     if n_best == 0:
+        # every score NaN: no preference
         chosen = randint(rng, delta_q.shape[0])
+    # every array used last here, in one block: numba then drops the reference counting of the arguments
     _ = delta_q.size + counts.size + rng.size
     return chosen
 
