@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 PYTEST_ARGS ?= -n 2 -q
 
-.PHONY: install train test lint type format check bench clean clean-numba
+.PHONY: install train test lint type format check bench clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -43,9 +43,7 @@ check: lint type test
 bench: install
 	$(BIN)/python benchmarks/bench_speed.py
 
-# numba's on-disk cache does not notice edits in other files that a cached kernel calls: clear it after editing kernels.
-clean-numba:
-	find sb3_ertsq envs -name "*.nbi" -delete -o -name "*.nbc" -delete
-
-clean: clean-numba
+# numba's compiled kernels live in ~/.cache/sb3_ertsq/numba/<hash of the sources> (sb3_ertsq/common/numba_cache.py):
+# an edit never runs stale code, so nothing needs clearing by hand.
+clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

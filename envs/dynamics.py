@@ -1,11 +1,6 @@
 """The compiled per-step dynamics of the paper's two environments (section 4), shared by the gymnasium envs and the
 native VecEnv so that both give identical trajectories.
 
-Everything these kernels inline from this package lives in this one file on purpose: numba's ``cache=True``
-invalidates a cached kernel only when *its own* source file changes, so a kernel inlining a function or a global
-array from another of our files would silently keep the old code after that file is edited. (The imports from
-``sb3_ertsq.common`` are stable building blocks; after editing them, delete the ``__pycache__/*.nbi`` files.)
-
 Workspaces of the native VecEnv, with n copies and d state dimensions, cut up by :func:`workspace_views` into
 
 - ``ints`` int64: the header ``[kind, max_steps, n, d]``, then ``bins`` (d,) of the grid, ``next_cell`` (n,)
