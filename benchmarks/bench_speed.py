@@ -30,7 +30,6 @@ import os
 import platform
 import shlex
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -44,15 +43,15 @@ import numba
 import numpy as np
 import stable_baselines3
 import torch
-import yaml
 from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 import sb3_ertsq
 from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
+from sb3_ertsq.experiment import paper_hyperparams
+from sb3_ertsq.experiment.provenance import cpu_name, git_commit
 
 ROOT = Path(__file__).resolve().parents[1]
-HYPERPARAMS = ROOT / "scripts" / "hyperparams"
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
 MOUNTAIN_CAR, MAZE = "MountainCarEnv-v0", "MazeEnv-v0"
 ENVS = (MOUNTAIN_CAR, MAZE)
@@ -82,15 +81,6 @@ ZOO_DQN_MOUNTAIN_CAR: dict[str, Any] = {
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
-def hyperparams(algo: str, env_id: str, **overrides: Any) -> dict[str, Any]:
-    """The constructor kwargs of ``scripts/hyperparams/<algo>.yml`` for ``env_id`` (without ``n_timesteps``)."""
-    with open(HYPERPARAMS / f"{algo}.yml") as handle:
-        params = dict(yaml.safe_load(handle)[env_id])
-    params.pop("n_timesteps", None)
-    params.update(overrides)
-    return params
-
-
 class StepCounter(BaseCallback):
     """A trivial callback: counts its calls (the benchmark checks that it ran on every step)."""
 
@@ -192,7 +182,7 @@ def learn_case(
 ) -> Case:
     """``<Algo>.learn(steps)`` from a fresh model (seed 0), with the callback list on every step."""
     cls = getattr(sb3_ertsq, algo)
-    params = hyperparams(algo.lower(), env_id, **overrides)
+    params = paper_hyperparams(algo.lower(), env_id, overrides)
 
     def build() -> Any:
         return cls(env_id if native else gym.make(env_id), seed=SEED, **params)
@@ -275,7 +265,7 @@ def python_q_learning(n_steps: int, env_id: str = MOUNTAIN_CAR) -> Timing:
     Same settings as ``QLearning`` (qlearning.yml: β, γ, ε, the 40 x 40 grid, random tie-breaking); returns the
     time the ``n_steps`` took.
     """
-    params = hyperparams("qlearning", env_id)
+    params = paper_hyperparams("qlearning", env_id)
     β, γ, ε = params["learning_rate"], params["gamma"], params["exploration_rate"]
     env = gym.make(env_id)
     space = env.observation_space
@@ -387,7 +377,7 @@ def make_cases(scale: float, workdir: Path) -> list[Case]:
                 )
     for algo in ("TreeDynaQ", "ERTSQ"):
         for env_id in ENVS:
-            t = hyperparams(algo.lower(), env_id)["planning_steps"]
+            t = paper_hyperparams(algo.lower(), env_id)["planning_steps"]
             note = "fresh model, YAML settings; leaves at the end"
             cases.append(learn_case(algo, env_id, n(200_000), workdir, key=algo, label=f"`{algo}.learn()` T={t}", note=note))
     for env_id in ENVS:
@@ -473,30 +463,9 @@ def run_benchmark(cases: Sequence[Case], repeats: int, log: Callable[[str], None
             )
 
 
-def code_version() -> str:
-    """The git commit of the checkout (read before the run: others may commit while it goes on)."""
-    try:
-        commit = subprocess.run(
-            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return commit + (" + uncommitted changes" if dirty else "")
-
-
 def machine_info(cases: Sequence[Case], load_before: float, commit: str) -> dict[str, str]:
     """The machine, the versions, and how much of a core the timed sections got (a shared machine shows here)."""
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {
         "CPU": cpu,
@@ -719,7 +688,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not cases:
             log(f"no case matches --only {args.only!r}")
             return 2
-        start, load_before, commit = time.perf_counter(), _load(), code_version()
+        start, load_before, commit = time.perf_counter(), _load(), git_commit()
         run_benchmark(cases, args.repeats, log)
         log(f"total {time.perf_counter() - start:.0f} s")
     print_table(cases)

@@ -9,18 +9,13 @@ Importing the package registers ``MazeEnv-v0`` and ``MountainCarEnv-v0`` with gy
 import multiprocessing
 import multiprocessing.forkserver
 
-# First, before any kernel is decorated: numba's cache keyed by the package's sources (never stale kernels).
-from sb3_ertsq.common import numba_cache
-
-numba_cache.install()
-
 from sb3_ertsq.callbacks import (
     EpisodesToThresholdCallback,
     HParamCallback,
     LearnerStatsCallback,
     TreePartitionImageCallback,
-    default_logging_callbacks,
 )
+from sb3_ertsq.common.default_callbacks import default_logging_callbacks
 from sb3_ertsq.common.discretizer import DiscretizeObservation, UniformGrid
 from sb3_ertsq.common.tabular import DamagedModelFileError
 from sb3_ertsq.dyna_q import DynaQ

@@ -5,8 +5,8 @@ alone, in a list or in a :class:`~stable_baselines3.common.callbacks.CallbackLis
 Values go through the model's SB3 logger (``self.logger.record``) and are written at its next dump, so they land in
 every output the logger has (TensorBoard, stdout, csv, ...); images and hyperparameters go to TensorBoard only.
 
-Whenever the model's logger writes somewhere, ``learn()`` of every sb3_ertsq algorithm attaches
-:func:`default_logging_callbacks` by itself (see :func:`attach_default_callbacks`), so a plain
+Whenever the model's logger writes somewhere, ``learn()`` of every sb3_ertsq algorithm attaches the callbacks of
+:func:`sb3_ertsq.common.default_callbacks.default_logging_callbacks` by itself, so a plain
 ``ERTSQ("MazeEnv-v0", tensorboard_log="runs").learn(200_000)`` shows the tree, planning and replay curves too.
 
 The learning loop runs at hundreds of thousands of env steps a second and calls the callback on every step, so the
@@ -20,17 +20,19 @@ import inspect
 import math
 import time
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from itertools import islice
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, EventCallback, ProgressBarCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.logger import HParam, Image, TensorBoardOutputFormat
+
+from sb3_ertsq.common.validation import check_int
+from sb3_ertsq.plotting import PartitionRenderer
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
-    from stable_baselines3.common.type_aliases import MaybeCallback
 
 # Values SB3 should send to TensorBoard only (an image or an HParam has no text form).
 TENSORBOARD_ONLY = ("stdout", "log", "json", "csv")
@@ -40,12 +42,6 @@ _NOT_HYPERPARAMETERS = frozenset(
 )
 # Where a constructor argument is stored under another name on the model.
 _STORED_AS = {"stats_window_size": "_stats_window_size"}
-
-
-def _check_freq(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
 
 
 class PeriodicCallback(BaseCallback):
@@ -60,7 +56,7 @@ class PeriodicCallback(BaseCallback):
 
     def __init__(self, freq: int, verbose: int = 0) -> None:
         super().__init__(verbose=verbose)
-        self.freq = _check_freq("freq", freq)
+        self.freq = check_int("freq", freq, 1)
 
     def on_step(self) -> bool:
         self.n_calls += 1
@@ -94,30 +90,11 @@ class LearnerStatsCallback(PeriodicCallback):
         self.planning_updates = 0
         self._pending_updates = 0
         self._pending_td_sum = 0.0
-        self._views: dict[str, Any] | None = None
 
     def _init_callback(self) -> None:
         self.planning_updates = 0
         self._pending_updates = 0
         self._pending_td_sum = 0.0
-        self._views = None
-
-    def _on_training_start(self) -> None:
-        self._views = self._fetch_views()
-
-    def _on_training_end(self) -> None:
-        self._views = None
-
-    def _fetch_views(self) -> dict[str, Any]:
-        # The replay table, the Dyna model and the tree model are views of the live buffers, but each access to their
-        # property validates them (1-10 ms): they are fetched once per learn() call.
-        model: Any = self.model
-        views: dict[str, Any] = {
-            "plans": getattr(model, "planning_steps", None) is not None and hasattr(model, "planning_statistics")
-        }
-        for name in ("dyna_model", "experience_table", "tree_model"):
-            views[name] = getattr(model, name, None)
-        return views
 
     def _on_step(self) -> bool:
         self.record_stats()
@@ -126,8 +103,7 @@ class LearnerStatsCallback(PeriodicCallback):
     def record_stats(self) -> None:
         """Record the current statistics on the model's logger now."""
         model: Any = self.model
-        views = self._views if self._views is not None else self._fetch_views()
-        if views["plans"]:
+        if getattr(model, "planning_steps", None) is not None and hasattr(model, "planning_statistics"):
             updates, mean_td = model.planning_statistics(reset=True)
             # A dump empties the logger: a key still there has not been written, so its window goes on.
             if "planning/td_error" not in getattr(self.logger, "name_to_value", {}):
@@ -139,117 +115,18 @@ class LearnerStatsCallback(PeriodicCallback):
             self.logger.record("planning/updates", self.planning_updates)
             if self._pending_updates:
                 self.logger.record("planning/td_error", self._pending_td_sum / self._pending_updates)
-        if views["dyna_model"] is not None:
-            self.logger.record("planning/observed_pairs", int(views["dyna_model"].n_observed_pairs))
-        if views["experience_table"] is not None:
-            self.logger.record("replay/size", int(views["experience_table"].size))
-        tree = views["tree_model"]
+        dyna_model = getattr(model, "dyna_model", None)
+        if dyna_model is not None:
+            self.logger.record("planning/observed_pairs", int(dyna_model.n_observed_pairs))
+        table = getattr(model, "experience_table", None)
+        if table is not None:
+            self.logger.record("replay/size", int(table.size))
+        tree = getattr(model, "tree_model", None)
         if tree is not None:
             self.logger.record("tree/n_leaves", int(tree.n_leaves))
             self.logger.record("tree/depth", int(tree.depth))
             if hasattr(tree, "n_samples"):
                 self.logger.record("tree/n_samples", int(tree.n_samples))
-
-
-def _as_boxes(boxes: Any, dims: tuple[int, int] = (0, 1)) -> np.ndarray:
-    """Leaf boxes as an (n, 4) float array [x_low, y_low, x_high, y_high], from that array or from (low, high) pairs."""
-    if isinstance(boxes, np.ndarray) and boxes.ndim == 2 and boxes.shape[1] == 4:
-        return boxes.astype(np.float64)
-    rows = []
-    for index, box in enumerate(boxes):
-        if len(box) == 4 and np.ndim(box[0]) == 0:
-            rows.append([float(v) for v in box])
-            continue
-        if len(box) != 2:
-            raise ValueError(f"box {index} must be (x0, y0, x1, y1) or a (low, high) pair, got {box!r}")
-        low, high = np.asarray(box[0], dtype=np.float64).ravel(), np.asarray(box[1], dtype=np.float64).ravel()
-        if low.shape != high.shape or low.size <= max(dims):
-            raise ValueError(f"box {index}: low and high must be vectors of length > {max(dims)}, got {box!r}")
-        rows.append([low[dims[0]], low[dims[1]], high[dims[0]], high[dims[1]]])
-    return np.asarray(rows, dtype=np.float64).reshape(-1, 4)
-
-
-class PartitionRenderer:
-    """Draws 2-D partitions with matplotlib's Agg backend (headless), reusing one figure and its drawn axes.
-
-    :param low: the lower corner of the state space (x, y); box edges outside it (infinite ones too) are clipped
-    :param high: the upper corner of the state space (x, y)
-    :param size: the image's (width, height) in pixels
-    :param labels: the axis labels
-    """
-
-    def __init__(
-        self,
-        low: Sequence[float] | np.ndarray,
-        high: Sequence[float] | np.ndarray,
-        size: tuple[int, int] = (400, 400),
-        labels: tuple[str, str] = ("state[0]", "state[1]"),
-    ) -> None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.collections import PolyCollection
-        from matplotlib.figure import Figure
-
-        self.low = np.asarray(low, dtype=np.float64).ravel()
-        self.high = np.asarray(high, dtype=np.float64).ravel()
-        finite = np.all(np.isfinite(self.low)) and np.all(np.isfinite(self.high))
-        if self.low.shape != (2,) or self.high.shape != (2,) or not finite or not np.all(self.high > self.low):
-            raise ValueError(f"low and high must be finite 2-D corners with high > low, got {low!r}, {high!r}")
-        width, height = _check_freq("size[0]", size[0]), _check_freq("size[1]", size[1])
-        dpi = 100
-        self.figure = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
-        self.canvas = FigureCanvasAgg(self.figure)
-        axes = self.figure.add_subplot()
-        self.boxes = PolyCollection([], edgecolors="#1f3b73", linewidths=0.5)
-        axes.add_collection(self.boxes)
-        axes.set_xlim(self.low[0], self.high[0])
-        axes.set_ylim(self.low[1], self.high[1])
-        axes.set_xlabel(labels[0])
-        axes.set_ylabel(labels[1])
-        self.axes = axes
-        self.title = axes.set_title("", fontsize=9)
-        self.figure.subplots_adjust(left=0.2, right=0.96, bottom=0.13, top=0.91)
-        # Axes, ticks and labels are drawn once (~17 ms); each image then blits the boxes and the title over them (2-8 ms).
-        self.canvas.draw()
-        self._background = self.canvas.copy_from_bbox(self.figure.bbox)
-
-    def __call__(self, boxes: Any, title: str | None = None) -> np.ndarray:
-        """The image of ``boxes`` (see :func:`render_partition`), shape (height, width, 3), dtype uint8."""
-        rects = np.clip(_as_boxes(boxes), np.tile(self.low, 2), np.tile(self.high, 2))
-        # (n, 4, 2): the four corners of each box
-        corners = np.stack([rects[:, [0, 1]], rects[:, [2, 1]], rects[:, [2, 3]], rects[:, [0, 3]]], axis=1)
-        area = (rects[:, 2] - rects[:, 0]) * (rects[:, 3] - rects[:, 1]) / float(np.prod(self.high - self.low))
-        # Small boxes (where the tree split most) are darker.
-        shade = np.clip(-np.log10(np.maximum(area, 1e-12)) / 6.0, 0.0, 1.0)
-        self.boxes.set_verts(list(corners))
-        faces = np.column_stack([1.0 - 0.6 * shade, 1.0 - 0.45 * shade, np.ones_like(shade), np.ones_like(shade)])
-        self.boxes.set_facecolor(faces)  # type: ignore[arg-type]
-        self.title.set_text(f"{len(rects)} leaves" if title is None else title)
-        self.canvas.restore_region(self._background)
-        self.axes.draw_artist(self.boxes)
-        self.axes.draw_artist(self.title)
-        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
-
-
-def render_partition(
-    boxes: Any,
-    low: Sequence[float] | np.ndarray,
-    high: Sequence[float] | np.ndarray,
-    size: tuple[int, int] = (400, 400),
-    title: str | None = None,
-    labels: tuple[str, str] = ("state[0]", "state[1]"),
-) -> np.ndarray:
-    """Draw a 2-D partition (the tree model's leaves) with matplotlib's Agg backend, headless.
-
-    :param boxes: the leaf boxes: an (n, 4) array of [x_low, y_low, x_high, y_high] (``TreeModel.partition_2d()``)
-        or a sequence of ``(low, high)`` vector pairs (the first two dimensions are drawn)
-    :param low: the lower corner of the state space (x, y); box edges outside it (infinite ones too) are clipped
-    :param high: the upper corner of the state space (x, y)
-    :param size: the image's (width, height) in pixels
-    :param title: the title above the plot (None: the number of leaves)
-    :param labels: the axis labels
-    :return: the image, shape (height, width, 3), dtype uint8 (HWC, as SB3's ``Image(..., "HWC")`` expects)
-    """
-    return PartitionRenderer(low, high, size=size, labels=labels)(boxes, title)
 
 
 class TreePartitionImageCallback(PeriodicCallback):
@@ -288,18 +165,15 @@ class TreePartitionImageCallback(PeriodicCallback):
         self.max_time_fraction = max_time_fraction
         self.n_images = 0
         self._renderer: PartitionRenderer | None = None
-        self._tree: Any = None
         self._drawn: tuple[int, int] | None = None
         self._drawing_time = 0.0
         self._start = 0.0
 
     def _init_callback(self) -> None:
-        if not _has(self.model, "tree_model"):
+        if not hasattr(self.model, "tree_model"):
             raise TypeError(f"TreePartitionImageCallback needs a model with a tree_model, got {type(self.model).__name__}")
 
     def _on_training_start(self) -> None:
-        # The tree model is a view of the live arrays, but its property validates them (~10 ms): once per learn().
-        self._tree = self.model.tree_model  # type: ignore[attr-defined]
         if self._renderer is None:
             # matplotlib's import and the axes' first drawing (~0.5 s) stay out of the drawing-time budget
             self._renderer = self._make_renderer()
@@ -320,7 +194,7 @@ class TreePartitionImageCallback(PeriodicCallback):
     def render(self) -> np.ndarray:
         """The partition image of the model's tree now, shape (height, width, 3) uint8."""
         model: Any = self.model
-        tree = self._tree if self._tree is not None else model.tree_model
+        tree = model.tree_model
         if self._renderer is None:
             self._renderer = self._make_renderer()
         try:
@@ -331,13 +205,13 @@ class TreePartitionImageCallback(PeriodicCallback):
         return self._renderer(boxes, title)
 
     def _changed(self) -> bool:
-        tree = self._tree if self._tree is not None else self.model.tree_model  # type: ignore[attr-defined]
+        tree = self.model.tree_model  # type: ignore[attr-defined]
         return self._drawn != (int(tree.n_leaves), int(tree.depth))
 
     def _draw(self) -> np.ndarray:
         began = time.perf_counter()
         image = self.render()
-        tree = self._tree if self._tree is not None else self.model.tree_model  # type: ignore[attr-defined]
+        tree = self.model.tree_model  # type: ignore[attr-defined]
         self._drawn = (int(tree.n_leaves), int(tree.depth))
         self._drawing_time += time.perf_counter() - began
         self.n_images += 1
@@ -361,7 +235,6 @@ class TreePartitionImageCallback(PeriodicCallback):
         if outputs and isinstance(image, Image):
             for fmt in outputs:
                 fmt.write({self.key: image}, {self.key: TENSORBOARD_ONLY}, step=self.model.num_timesteps)
-        self._tree = None
 
 
 def _hparam_value(value: Any) -> bool | str | float | int:
@@ -461,7 +334,7 @@ class EpisodesToThresholdCallback(BaseCallback):
         if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.number)) or not math.isfinite(threshold):
             raise ValueError(f"threshold must be a finite number, got {threshold!r}")
         self.threshold = float(threshold)
-        self.window = _check_freq("window", window)
+        self.window = check_int("window", window, 1)
         self.stop_on_threshold = bool(stop_on_threshold)
         self.key = key
         self.episodes_to_threshold: int | None = None
@@ -525,7 +398,7 @@ class PeriodicProgressBarCallback(ProgressBarCallback):
 
     def __init__(self, freq: int = 1000) -> None:
         super().__init__()
-        self.freq = _check_freq("freq", freq)
+        self.freq = check_int("freq", freq, 1)
         self._shown = 0
 
     def _on_training_start(self) -> None:
@@ -561,6 +434,10 @@ class LoggingCallbackList(CallbackList):
 
     def __init__(self, callbacks: list[BaseCallback]) -> None:
         super().__init__(list(callbacks))
+        self._set_children(self.callbacks)
+
+    def _set_children(self, callbacks: list[BaseCallback]) -> None:
+        self.callbacks = list(callbacks)
         self._stepped = [cb for cb in self.callbacks if not isinstance(cb, HParamCallback)]
         periodic = all(isinstance(cb, PeriodicCallback) for cb in self._stepped)
         self._gate = math.gcd(*(cb.freq for cb in self._stepped)) if periodic and self._stepped else 1  # type: ignore[attr-defined]
@@ -580,107 +457,14 @@ class LoggingCallbackList(CallbackList):
         return go_on
 
 
-def _has(model: Any, name: str) -> bool:
-    """Whether ``model`` has attribute ``name``, without evaluating a property (the tree model's validates, ~10 ms)."""
-    return name in vars(model) or hasattr(type(model), name)
-
-
-def _iter_callbacks(callback: Any) -> Iterable[BaseCallback]:
-    """Every callback in ``callback``, through lists, CallbackLists and EventCallbacks' children."""
-    if callback is None:
-        return
-    if isinstance(callback, (list, tuple)):
-        for item in callback:
-            yield from _iter_callbacks(item)
-        return
-    if not isinstance(callback, BaseCallback):
-        return
-    yield callback
-    if isinstance(callback, CallbackList):
-        yield from _iter_callbacks(callback.callbacks)
-    if isinstance(callback, EventCallback):
-        yield from _iter_callbacks(callback.callback)
-
-
-def logger_writes(model: BaseAlgorithm) -> bool:
-    """Whether the model's logger writes anywhere (stdout with ``verbose >= 1``, TensorBoard, files)."""
-    return bool(getattr(model.logger, "output_formats", None))
-
-
-def logger_writes_tensorboard(model: BaseAlgorithm) -> bool:
-    """Whether the model's logger writes TensorBoard event files (``tensorboard_log`` set, or a custom logger)."""
-    return any(isinstance(fmt, TensorBoardOutputFormat) for fmt in getattr(model.logger, "output_formats", ()))
-
-
-def default_logging_callbacks(model: BaseAlgorithm) -> list[BaseCallback]:
-    """The callbacks ``learn()`` attaches by itself, for the model and its logger as they are now.
-
-    - none when the logger writes nowhere;
-    - :class:`LearnerStatsCallback` when the model plans, replays or has a tree model (any output);
-    - :class:`HParamCallback` with TensorBoard, and :class:`TreePartitionImageCallback` with TensorBoard when the
-      model has a tree model over a 2-D state space.
-
-    :param model: the algorithm, with its logger configured (as in ``_setup_learn``)
-    """
-    if not logger_writes(model):
-        return []
-    callbacks: list[BaseCallback] = []
-    anything: Any = model
-    has_tree = _has(anything, "tree_model")
-    if has_tree or _has(anything, "experience_table") or getattr(anything, "planning_steps", None) is not None:
-        callbacks.append(LearnerStatsCallback())
-    if logger_writes_tensorboard(model):
-        callbacks.append(HParamCallback())
-        grid = getattr(anything, "grid", None)
-        if has_tree and grid is not None and getattr(grid, "n_dims", None) == 2:
-            callbacks.append(TreePartitionImageCallback())
-    return callbacks
-
-
-def attach_default_callbacks(model: BaseAlgorithm, callback: MaybeCallback, progress_bar: bool = False) -> MaybeCallback:
-    """``callback`` plus the :func:`default_logging_callbacks` whose kind it does not already contain.
-
-    A callback of the same class anywhere in ``callback`` (a list, a CallbackList, an EventCallback's child) replaces
-    the default one: pass e.g. ``LearnerStatsCallback(log_freq=100)`` to log more often. The defaults are stepped
-    through one :class:`LoggingCallbackList`.
-
-    :param model: the algorithm, with its logger configured
-    :param callback: what the user passed to ``learn(callback=...)``
-    :param progress_bar: add a :class:`PeriodicProgressBarCallback` (what ``learn(progress_bar=True)`` asks for)
-    :return: the callback(s) for ``BaseAlgorithm._init_callback`` (called with ``progress_bar=False``)
-    """
-    present = {type(cb) for cb in _iter_callbacks(callback)}
-    extra: list[BaseCallback] = []
-    defaults = [cb for cb in default_logging_callbacks(model) if not any(issubclass(kind, type(cb)) for kind in present)]
-    if defaults:
-        extra.append(LoggingCallbackList(defaults))
-    if progress_bar and not any(issubclass(kind, ProgressBarCallback) for kind in present):
-        extra.append(PeriodicProgressBarCallback())
-    if not extra:
-        return callback
-    if callback is None:
-        return extra[0] if len(extra) == 1 else extra
-    if isinstance(callback, list):
-        return [*callback, *extra]
-    if not isinstance(callback, BaseCallback):
-        callback = ConvertCallback(callback)
-    return [callback, *extra]
-
-
 __all__ = [
     "TENSORBOARD_ONLY",
     "EpisodesToThresholdCallback",
     "HParamCallback",
     "LearnerStatsCallback",
     "LoggingCallbackList",
-    "PartitionRenderer",
     "PeriodicCallback",
     "PeriodicProgressBarCallback",
     "TreePartitionImageCallback",
     "algorithm_hyperparameters",
-    "attach_default_callbacks",
-    "default_logging_callbacks",
-    "logger_writes",
-    "logger_writes_tensorboard",
-    "render_partition",
 ]

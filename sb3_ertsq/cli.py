@@ -12,9 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
-import inspect
 import os
-import platform
 import shlex
 import sys
 import tempfile
@@ -22,7 +20,6 @@ import time
 import types
 import typing
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -33,38 +30,24 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from sb3_ertsq.callbacks import (
-    EpisodesToThresholdCallback,
-    HParamCallback,
-    LearnerStatsCallback,
-    TreePartitionImageCallback,
-    algorithm_hyperparameters,
+from sb3_ertsq.callbacks import EpisodesToThresholdCallback, algorithm_hyperparameters
+from sb3_ertsq.common.default_callbacks import DefaultLoggingCallbacks
+from sb3_ertsq.experiment.hyperparams import (
+    default_hyperparams_file,
+    load_hyperparams,
+    parse_overrides,
+    resolve_hyperparams,
 )
+from sb3_ertsq.experiment.provenance import versions
+from sb3_ertsq.experiment.registry import ALGORITHMS, PAPER_THRESHOLDS, ExperimentError, algorithm_class
 
-# --algo name -> the class's name in sb3_ertsq (looked up lazily: a class may not exist yet).
-ALGORITHMS = {
-    "qlearning": "QLearning",
-    "erqlearning": "ERQLearning",
-    "dynaq": "DynaQ",
-    "treedynaq": "TreeDynaQ",
-    "ertsq": "ERTSQ",
-}
-# The paper's episode-length thresholds for its sample-efficiency metric (section 4).
-PAPER_THRESHOLDS = {"MountainCarEnv-v0": 600.0, "MazeEnv-v0": 1000.0}
-# Keys an rl-zoo3-style YAML entry may hold besides constructor kwargs.
-EXTRA_KEYS = ("n_timesteps", "n_envs", "env_kwargs")
-# Constructor arguments the CLI sets itself (or that are not hyperparameters).
-_RESERVED = frozenset({"self", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
-# Packages whose versions go into the saved configuration.
-_VERSIONED = ("sb3-ertsq", "stable-baselines3", "gymnasium", "numba", "numpy", "torch", "tensorboard")
-HYPERPARAMS_ENV_VAR = "SB3_ERTSQ_HYPERPARAMS"
 TRAIN_DESCRIPTION = (
     "Train an algorithm on an env with the hyperparameters of scripts/hyperparams/<algo>.yml; save the model and its "
     "configuration. What is logged to TensorBoard: docs/tensorboard.md."
 )
 
 
-class CLIError(ValueError):
+class CLIError(ExperimentError):
     """A mistake in the command line or in a hyperparameter file (reported as a usage error)."""
 
 
@@ -157,109 +140,6 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
     return parser
 
 
-# ---------------------------------------------------------------------------------------------- algorithms
-def algorithm_class(name: str) -> type:
-    """The sb3_ertsq class of an ``--algo`` name; a clear error for names unknown or not available in this version."""
-    import sb3_ertsq
-
-    if name not in ALGORITHMS:
-        raise CLIError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")
-    cls = getattr(sb3_ertsq, ALGORITHMS[name], None)
-    if cls is None:
-        available = [key for key, value in ALGORITHMS.items() if hasattr(sb3_ertsq, value)]
-        raise CLIError(
-            f"algorithm {name!r} ({ALGORITHMS[name]}) is unavailable in sb3_ertsq {sb3_ertsq.__version__}; "
-            f"available: {', '.join(available)}"
-        )
-    return cls  # type: ignore[no-any-return]
-
-
-def allowed_hyperparameters(cls: type) -> list[str]:
-    """The keys a hyperparameter entry may hold for ``cls``: its constructor's kwargs plus :data:`EXTRA_KEYS`."""
-    names = [name for name in inspect.signature(cls).parameters if name not in _RESERVED]
-    return [*names, *EXTRA_KEYS]
-
-
-# ---------------------------------------------------------------------------------------------- hyperparameters
-def hyperparams_dirs() -> list[Path]:
-    """Where the per-algorithm YAML files are looked for, in order.
-
-    ``$SB3_ERTSQ_HYPERPARAMS``; the repository's ``scripts/hyperparams`` (a checkout or an editable install);
-    ``sb3_ertsq/hyperparams`` inside the installed package (a wheel that packages them there).
-    """
-    found: list[Path] = []
-    if os.environ.get(HYPERPARAMS_ENV_VAR):
-        found.append(Path(os.environ[HYPERPARAMS_ENV_VAR]))
-    package = Path(__file__).resolve().parent
-    found.extend([package.parent / "scripts" / "hyperparams", package / "hyperparams"])
-    return found
-
-
-def default_hyperparams_file(algo: str) -> Path | None:
-    """The ``<algo>.yml`` of the first folder of :func:`hyperparams_dirs` that has one."""
-    for folder in hyperparams_dirs():
-        candidate = folder / f"{algo}.yml"
-        if candidate.is_file():
-            return candidate
-    return None
-
-
-def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``["key=value", ...]`` as a dict, each value read as YAML (numbers, lists, booleans, null, strings)."""
-    overrides: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise CLIError(f"-p expects key=value, got {item!r}")
-        try:
-            overrides[key] = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError as error:
-            raise CLIError(f"-p {key}: cannot read {text!r} as a YAML value: {error}") from error
-    return overrides
-
-
-def load_hyperparams(path: Path | None, env_id: str) -> tuple[dict[str, Any], str | None]:
-    """The YAML entry of ``env_id`` in ``path`` and a notice when there is none (the library defaults apply).
-
-    :param path: an rl-zoo3-style file (a mapping of env ids to mappings), or None
-    :param env_id: the env id
-    :return: (the entry, a notice or None)
-    """
-    if path is None:
-        return {}, "no hyperparameter file found; using the library defaults"
-    try:
-        content = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise CLIError(f"cannot read the hyperparameter file {path}: {error}") from error
-    except yaml.YAMLError as error:
-        raise CLIError(f"{path} is not valid YAML: {error}") from error
-    if content is None:
-        content = {}
-    if not isinstance(content, dict):
-        raise CLIError(f"{path} must map env ids to hyperparameters, got {type(content).__name__}")
-    if env_id not in content:
-        known = ", ".join(map(str, content)) or "none"
-        return {}, f"{path} has no entry for {env_id} (it has: {known}); using the library defaults"
-    entry = content[env_id] or {}
-    if not isinstance(entry, dict):
-        raise CLIError(f"{path}: the entry of {env_id} must be a mapping, got {entry!r}")
-    return dict(entry), None
-
-
-def resolve_hyperparams(cls: type, entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
-    """``entry`` updated by ``overrides``; a key that ``cls`` does not take raises, naming it and the allowed ones."""
-    merged = {**entry, **overrides}
-    allowed = allowed_hyperparameters(cls)
-    unknown = [key for key in merged if key not in allowed]
-    if unknown:
-        raise CLIError(
-            f"unknown hyperparameter{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} for "
-            f"{cls.__name__}; allowed: {', '.join(allowed)}"
-        )
-    return merged
-
-
 # ---------------------------------------------------------------------------------------------- envs
 def check_env_id(env_id: str) -> None:
     """Raise :class:`CLIError` unless ``env_id`` is registered (``module:EnvId`` ids are left to ``gym.make``)."""
@@ -341,20 +221,6 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
-def versions() -> dict[str, str]:
-    """The versions of Python and of the packages a run depends on."""
-    found = {"python": platform.python_version()}
-    for name in _VERSIONED:
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            found[name] = "not installed"
-    from sb3_ertsq.version import __version__
-
-    found["sb3-ertsq"] = __version__
-    return found
-
-
 def write_config(path: Path, config: dict[str, Any]) -> None:
     """Write ``config`` as YAML atomically (a temporary file beside it, then renamed over it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -429,11 +295,12 @@ def train(args: TrainArgs, command: str | None = None) -> Any:
     if threshold is None:
         threshold = PAPER_THRESHOLDS.get(args.env)
     callbacks: list[BaseCallback] = [
-        LearnerStatsCallback(log_freq=args.stats_freq),
-        HParamCallback(hparams={"env": args.env, "seed": args.seed, "n_envs": n_envs, "total_timesteps": total_timesteps}),
+        DefaultLoggingCallbacks(
+            stats_freq=args.stats_freq,
+            image_freq=args.image_freq,
+            hparams={"env": args.env, "seed": args.seed, "n_envs": n_envs, "total_timesteps": total_timesteps},
+        )
     ]
-    if hasattr(type(model), "tree_model") and model.grid.n_dims == 2:
-        callbacks.append(TreePartitionImageCallback(freq=args.image_freq))
     threshold_callback = None
     if threshold:
         threshold_callback = EpisodesToThresholdCallback(
@@ -525,7 +392,7 @@ def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, c
     values = {field.name: getattr(namespace, field.name) for field in dataclasses.fields(TrainArgs)}
     try:
         train(TrainArgs(**values), command=command)
-    except CLIError as error:
+    except ExperimentError as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     return 0
 
@@ -557,19 +424,10 @@ def train_main(argv: Sequence[str] | None = None, prog: str = "train.py") -> int
 
 
 __all__ = [
-    "ALGORITHMS",
-    "PAPER_THRESHOLDS",
     "CLIError",
     "TrainArgs",
-    "algorithm_class",
-    "allowed_hyperparameters",
     "build_parser",
-    "default_hyperparams_file",
-    "hyperparams_dirs",
-    "load_hyperparams",
     "main",
-    "parse_overrides",
-    "resolve_hyperparams",
     "train",
     "train_main",
 ]

@@ -12,82 +12,28 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
-import yaml
 
-from sb3_ertsq.common.protocol import RoundResult, bootstrap_episodes_to_threshold, mean_curve_with_ci, run_round
-
-HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
-CLASS_NAMES = {
-    "qlearning": "QLearning",
-    "erqlearning": "ERQLearning",
-    "dynaq": "DynaQ",
-    "treedynaq": "TreeDynaQ",
-    "ertsq": "ERTSQ",
-}
-# The paper's protocol per env: threshold (section 4), episode cap, episodes per round.
-PROTOCOL = {
-    "MountainCarEnv-v0": {"threshold": 600, "max_steps": 2000, "episodes": 200},
-    "MazeEnv-v0": {"threshold": 1000, "max_steps": 5000, "episodes": 500},
-}
-
-
-def paper_hyperparams(algo: str, env_id: str, overrides: dict[str, Any]) -> dict[str, Any]:
-    """The YAML settings of ``algo`` for ``env_id`` (without n_timesteps), updated with ``overrides``."""
-    table = yaml.safe_load((HYPERPARAMS / f"{algo}.yml").read_text())
-    settings = dict(table[env_id])
-    settings.pop("n_timesteps", None)
-    settings.update(overrides)
-    return settings
-
-
-# One round: (algo key, env id, settings, episodes, seed, max episode steps).
-RoundJob = tuple[str, str, dict[str, Any], int, int, int]
-_T = TypeVar("_T")
-_R = TypeVar("_R")
-
-
-def run_round_job(job: RoundJob) -> RoundResult:
-    """Run one round described by ``job`` (a module-level function, so a process pool can pickle it)."""
-    algo, env_id, settings, episodes, seed, max_steps = job
-    return run_round(CLASS_NAMES[algo], env_id, settings, episodes, seed, max_steps)
-
-
-def parallel_map(
-    function: Callable[[_T], _R], jobs: Sequence[_T], workers: int, on_result: Callable[[int, _R], None] | None = None
-) -> list[_R]:
-    """``[function(job) for job in jobs]`` in ``workers`` forkserver processes (in this process if workers <= 1).
-
-    Jobs are handed out one at a time, so long and short jobs balance; results come back in job order, and
-    ``on_result(index, result)`` is called as each one arrives (for progress reports).
-    """
-    if workers <= 1:
-        return _collect(map(function, jobs), on_result)
-    with multiprocessing.get_context("forkserver").Pool(workers) as pool:
-        return _collect(pool.imap(function, jobs, chunksize=1), on_result)
-
-
-def _collect(stream: Iterable[_R], on_result: Callable[[int, _R], None] | None) -> list[_R]:
-    results: list[_R] = []
-    for index, result in enumerate(stream):
-        results.append(result)
-        if on_result is not None:
-            on_result(index, result)
-    return results
+from sb3_ertsq.experiment import ALGORITHMS, PAPER_PROTOCOL, paper_hyperparams, parse_overrides
+from sb3_ertsq.experiment.protocol import (
+    RoundResult,
+    bootstrap_episodes_to_threshold,
+    mean_curve_with_ci,
+    parallel_map,
+    run_round_job,
+)
 
 
 def run_method(
     algo: str, env_id: str, settings: dict[str, Any], rounds: int, episodes: int, seed: int, workers: int
 ) -> list[RoundResult]:
     """``rounds`` independent rounds (seeds seed, seed+1, ...), in ``workers`` processes."""
-    max_steps = PROTOCOL[env_id]["max_steps"]
+    max_steps = PAPER_PROTOCOL[env_id].max_episode_steps
     jobs = [(algo, env_id, settings, episodes, seed + k, max_steps) for k in range(rounds)]
     return parallel_map(run_round_job, jobs, workers)
 
@@ -149,20 +95,10 @@ def plot(env_id: str, summaries: list[dict[str, Any]], threshold: float, path: P
     plt.close(fig)
 
 
-def parse_overrides(items: list[str]) -> dict[str, Any]:
-    overrides = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"-p expects key=value, got {item!r}")
-        overrides[key] = yaml.safe_load(value)
-    return overrides
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", default="MountainCarEnv-v0", choices=sorted(PROTOCOL))
-    parser.add_argument("--algos", nargs="+", default=["ertsq"], choices=sorted(CLASS_NAMES))
+    parser.add_argument("--env", default="MountainCarEnv-v0", choices=sorted(PAPER_PROTOCOL))
+    parser.add_argument("--algos", nargs="+", default=["ertsq"], choices=sorted(ALGORITHMS))
     parser.add_argument("--rounds", type=int, default=10, help="independent seeds (the paper: 40)")
     parser.add_argument("--episodes", type=int, default=None, help="episodes per round (default: the paper's)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first round")
@@ -171,8 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", type=Path, default=None, help="write <output>.json, .md and .png")
     parser.add_argument("--quick", action="store_true", help="2 rounds x 3 episodes: a smoke run")
     args = parser.parse_args(argv)
-    protocol = PROTOCOL[args.env]
-    rounds, episodes = (2, 3) if args.quick else (args.rounds, args.episodes or protocol["episodes"])
+    protocol = PAPER_PROTOCOL[args.env]
+    rounds, episodes = (2, 3) if args.quick else (args.rounds, args.episodes or protocol.episodes)
     overrides = parse_overrides(args.param)
     summaries = []
     for algo in args.algos:
@@ -180,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         results = run_method(
             algo, args.env, paper_hyperparams(algo, args.env, overrides), rounds, episodes, args.seed, args.workers
         )
-        summary = summarize(algo, results, protocol["threshold"])
+        summary = summarize(algo, results, protocol.threshold)
         summary["seconds"] = time.perf_counter() - start
         summaries.append(summary)
         print(
@@ -188,13 +124,13 @@ def main(argv: list[str] | None = None) -> int:
             f"(95% CI {summary['ci95'][0]:.0f}-{summary['ci95'][1]:.0f}), {summary['seconds']:.1f} s",
             flush=True,
         )
-    table = format_table(args.env, summaries, protocol["threshold"])
+    table = format_table(args.env, summaries, protocol.threshold)
     print(table)
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.with_suffix(".json").write_text(json.dumps({"env": args.env, "command": sys.argv, "summaries": summaries}))
         args.output.with_suffix(".md").write_text(table + "\n")
-        plot(args.env, summaries, protocol["threshold"], args.output.with_suffix(".png"))
+        plot(args.env, summaries, protocol.threshold, args.output.with_suffix(".png"))
     return 0
 
 

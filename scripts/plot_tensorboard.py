@@ -28,9 +28,9 @@ import numpy as np
 from PIL import Image
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from sb3_ertsq.experiment import PAPER_THRESHOLDS
+
 DEFAULT_TAGS = ("rollout/ep_len_mean", "train/td_error", "planning/td_error", "tree/n_leaves", "time/fps")
-# Episode-length thresholds of the paper's metric, drawn on rollout/ep_len_mean.
-THRESHOLDS = {"MountainCarEnv-v0": 600.0, "MazeEnv-v0": 1000.0}
 
 
 def run_label(run: Path) -> tuple[str, str | None]:
@@ -77,8 +77,9 @@ def plot(
                 continue
             points = events.Scalars(tag)
             axis.plot([p.step for p in points], [p.value for p in points], label=label, color=colors[label], lw=1.3)
-            if tag == "rollout/ep_len_mean" and env_id in THRESHOLDS:
-                axis.axhline(THRESHOLDS[env_id], color="grey", ls="--", lw=0.8)
+            # the paper's episode-length threshold
+            if tag == "rollout/ep_len_mean" and env_id in PAPER_THRESHOLDS:
+                axis.axhline(PAPER_THRESHOLDS[env_id], color="grey", ls="--", lw=0.8)
         axis.set_title(tag, fontsize=10)
         axis.set_xlabel("timesteps")
         axis.grid(alpha=0.3)

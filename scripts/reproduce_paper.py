@@ -24,10 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import re
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,11 +34,17 @@ from typing import Any
 
 import numpy as np
 
-import sb3_ertsq
-from sb3_ertsq.common.protocol import EpisodeRecorder, bootstrap_episodes_to_threshold, mean_curve_with_ci
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learning_curves import CLASS_NAMES, PROTOCOL, paper_hyperparams, parallel_map, run_round_job
+from sb3_ertsq import ERTSQ
+from sb3_ertsq.experiment import ALGORITHMS, PAPER_PROTOCOL, paper_hyperparams
+from sb3_ertsq.experiment.protocol import (
+    EpisodeRecorder,
+    bootstrap_episodes_to_threshold,
+    mean_curve_with_ci,
+    parallel_map,
+    run_round_job,
+)
+from sb3_ertsq.experiment.provenance import machine as machine_info
+from sb3_ertsq.version import __version__
 
 ROOT = Path(__file__).resolve().parents[1]
 PARTS = ("methods", "split-rules", "partitions")
@@ -142,9 +144,9 @@ def _job(job: tuple[str, Any]) -> tuple[Any, float]:
 def _partition_round(split_rule: str, seed: int, episodes: int) -> dict[str, Any]:
     """One maze round of ERTS-Q with ``split_rule``; its tree's leaf boxes (Fig. 11)."""
     settings = paper_hyperparams("ertsq", MAZE, {"split_rule": split_rule})
-    model = sb3_ertsq.ERTSQ(MAZE, seed=seed, **settings)
+    model = ERTSQ(MAZE, seed=seed, **settings)
     recorder = EpisodeRecorder(max_episodes=episodes)
-    model.learn(episodes * PROTOCOL[MAZE]["max_steps"], callback=recorder, log_interval=None)
+    model.learn(episodes * PAPER_PROTOCOL[MAZE].max_episode_steps, callback=recorder, log_interval=None)
     tree = model.tree_model
     return {
         "split_rule": split_rule,
@@ -176,7 +178,10 @@ def run_all(args: argparse.Namespace, parts: list[str], envs: list[str]) -> dict
         settings = paper_hyperparams(method.algo, env_id, method.overrides)
         for k in range(args.rounds):
             jobs.append(
-                ("round", (method.algo, env_id, settings, episodes[env_id], args.seed + k, PROTOCOL[env_id]["max_steps"]))
+                (
+                    "round",
+                    (method.algo, env_id, settings, episodes[env_id], args.seed + k, PAPER_PROTOCOL[env_id].max_episode_steps),
+                )
             )
             owners.append(key)
     if "partitions" in parts:
@@ -213,7 +218,7 @@ def run_all(args: argparse.Namespace, parts: list[str], envs: list[str]) -> dict
         extras = [result.extra for result, _ in mine]
         raw["runs"][key] = {
             "env": env_id,
-            "algo": CLASS_NAMES[method.algo],
+            "algo": ALGORITHMS[method.algo].__name__,
             "settings": paper_hyperparams(method.algo, env_id, method.overrides),
             "seeds": [args.seed + k for k in range(args.rounds)],
             "compute_seconds": sum(seconds for _, seconds in mine),
@@ -229,7 +234,7 @@ def run_all(args: argparse.Namespace, parts: list[str], envs: list[str]) -> dict
 def episodes_for(env_id: str, args: argparse.Namespace) -> int:
     if args.quick:
         return QUICK_EPISODES[env_id]
-    return max(1, round(PROTOCOL[env_id]["episodes"] * args.episodes_scale))
+    return max(1, round(PAPER_PROTOCOL[env_id].episodes * args.episodes_scale))
 
 
 def command_line() -> str:
@@ -238,40 +243,9 @@ def command_line() -> str:
 
 def machine() -> dict[str, Any]:
     """What the run ran on (for the results page)."""
-    cpu = platform.processor() or "unknown"
-    try:
-        names = re.findall(r"^model name\s*:\s*(.+)$", Path("/proc/cpuinfo").read_text(), flags=re.M)
-        cpu = names[0].strip() if names else cpu
-    except OSError:
-        pass
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     import numba
 
-    return {
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": usable,
-        "os": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "numba": numba.__version__,
-        "sb3_ertsq": sb3_ertsq.__version__,
-        "commit": git_commit(),
-        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-    }
-
-
-def git_commit() -> str:
-    try:
-        head = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return f"{head} + uncommitted changes" if dirty else head
+    return {**machine_info(), "numpy": np.__version__, "numba": numba.__version__, "sb3_ertsq": __version__}
 
 
 # --------------------------------------------------------------------------------------------------- summaries
@@ -313,7 +287,7 @@ def methods_table(raw: dict[str, Any]) -> str:
             if lengths is None:
                 cells += ["not run", f"{method.paper_episodes[env_id]:g}", "–"]
                 continue
-            text, _, low, high = threshold_cell(lengths, PROTOCOL[env_id]["threshold"])
+            text, _, low, high = threshold_cell(lengths, PAPER_PROTOCOL[env_id].threshold)
             paper = method.paper_episodes[env_id]
             cells += [text, f"{paper:g}", inside(paper, low, high, lengths.shape[1])]
         lines.append("| " + " | ".join(cells) + " |")
@@ -373,7 +347,7 @@ def _pyplot() -> Any:
 def plot_methods(raw: dict[str, Any], env_id: str, path: Path) -> None:
     """Fig. 9 / 12: the mean curves with 95% bands, on a log scale (left) and zoomed on the first episodes (right)."""
     plt = _pyplot()
-    threshold = PROTOCOL[env_id]["threshold"]
+    threshold = PAPER_PROTOCOL[env_id].threshold
     fig, (full, zoom) = plt.subplots(1, 2, figsize=(13, 4.8), dpi=110, gridspec_kw={"width_ratios": [1.25, 1]})
     curves = {
         method.label: mean_curve_with_ci(lengths)
@@ -406,7 +380,7 @@ def plot_methods(raw: dict[str, Any], env_id: str, path: Path) -> None:
     full.set_title("all episodes (log scale)")
     n_zoom = min(ZOOM_EPISODES[env_id], raw["episodes"][env_id])
     zoom.set_xlim(1, max(n_zoom, 2))
-    zoom.set_ylim(0, PROTOCOL[env_id]["max_steps"] * 1.05)
+    zoom.set_ylim(0, PAPER_PROTOCOL[env_id].max_episode_steps * 1.05)
     zoom.set_title(f"first {n_zoom} episodes; dotted: the threshold {threshold}")
     zoom.legend(title="episodes to threshold: ours (paper)", fontsize=8, title_fontsize=8, loc="upper right")
     figure = FIGURE_FILES[env_id][1]

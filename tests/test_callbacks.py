@@ -25,9 +25,9 @@ from sb3_ertsq.callbacks import (
     PeriodicCallback,
     PeriodicProgressBarCallback,
     TreePartitionImageCallback,
-    default_logging_callbacks,
-    render_partition,
 )
+from sb3_ertsq.common.default_callbacks import DefaultLoggingCallbacks, default_logging_callbacks
+from sb3_ertsq.plotting import render_partition
 
 # The paper's mountain-car settings (Table I) and grid: episodes end within the 2000-step limit.
 MOUNTAIN_CAR = {"learning_rate": 0.7, "gamma": 0.8, "exploration_rate": 0.05, "bins": [40, 40]}
@@ -206,13 +206,13 @@ def test_defaults_only_when_the_logger_writes():
 
 
 def test_user_callback_replaces_the_default(tmp_path):
-    """A LearnerStatsCallback of the user's replaces the default one; the others are added through one LoggingCallbackList."""
+    """A LearnerStatsCallback of the user's replaces the default one; the others come in one DefaultLoggingCallbacks."""
     model = DynaQ("MountainCarEnv-v0", tensorboard_log=str(tmp_path), seed=0)
     mine = LearnerStatsCallback(log_freq=10)
     _, callback = model._setup_learn(100, CallbackList([mine]))
     kinds = [type(cb) for cb in all_callbacks(callback)]
     assert kinds.count(LearnerStatsCallback) == 1 and mine in all_callbacks(callback)
-    assert kinds.count(HParamCallback) == 1 and kinds.count(LoggingCallbackList) == 1
+    assert kinds.count(HParamCallback) == 1 and kinds.count(DefaultLoggingCallbacks) == 1
 
 
 def test_logging_leaves_learning_unchanged(tmp_path):

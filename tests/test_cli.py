@@ -13,19 +13,11 @@ import pytest
 import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import sb3_ertsq
 from sb3_ertsq import DynaQ, QLearning
-from sb3_ertsq.cli import (
-    CLIError,
-    TrainArgs,
-    algorithm_class,
-    default_hyperparams_file,
-    main,
-    parse_overrides,
-    save_base,
-    train,
-)
+from sb3_ertsq.cli import CLIError, TrainArgs, main, save_base, train
 from sb3_ertsq.envs import NATIVE_VEC_ENVS
+from sb3_ertsq.experiment import ALGORITHMS, ExperimentError, default_hyperparams_file, load_hyperparams, parse_overrides
+from sb3_ertsq.experiment.hyperparams import resolve_hyperparams
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -91,7 +83,7 @@ def test_overrides_are_yaml_values():
     assert parse_overrides(
         ["bins=[20, 20]", "learning_rate=0.5", "buffer_size=10_000", "bounds=null", "replacement=reward"]
     ) == {"bins": [20, 20], "learning_rate": 0.5, "buffer_size": 10000, "bounds": None, "replacement": "reward"}
-    with pytest.raises(CLIError, match="key=value"):
+    with pytest.raises(ExperimentError, match="key=value"):
         parse_overrides(["learning_rate"])
 
 
@@ -115,14 +107,6 @@ def test_bad_values_and_names_are_usage_errors(tmp_path, capsys):
             main(argv)
         assert exit_info.value.code == 2
         assert expected in capsys.readouterr().err
-
-
-def test_unavailable_algorithm(monkeypatch):
-    """An algorithm name whose class this version lacks gives a clear error listing the available ones."""
-    monkeypatch.delattr(sb3_ertsq, "ERTSQ", raising=False)
-    with pytest.raises(CLIError, match=r"'ertsq' \(ERTSQ\) is unavailable.*available: qlearning"):
-        algorithm_class("ertsq")
-    assert algorithm_class("qlearning") is QLearning
 
 
 def test_env_missing_from_yaml_uses_library_defaults(tmp_path, capsys):
@@ -166,15 +150,12 @@ def test_hyperparams_file_and_n_timesteps(tmp_path):
 
 def test_default_hyperparams_found():
     """Each algorithm's YAML is found in scripts/hyperparams, and every entry is accepted by its class."""
-    from sb3_ertsq.cli import ALGORITHMS, load_hyperparams, resolve_hyperparams
-
-    for algo, name in ALGORITHMS.items():
+    for algo, cls in ALGORITHMS.items():
         path = default_hyperparams_file(algo)
         assert path == REPO / "scripts" / "hyperparams" / f"{algo}.yml"
-        if hasattr(sb3_ertsq, name):
-            for env_id in ("MountainCarEnv-v0", "MazeEnv-v0"):
-                entry, notice = load_hyperparams(path, env_id)
-                assert notice is None and "n_timesteps" in resolve_hyperparams(getattr(sb3_ertsq, name), entry, {})
+        for env_id in ("MountainCarEnv-v0", "MazeEnv-v0"):
+            entry, notice = load_hyperparams(path, env_id)
+            assert notice is None and "n_timesteps" in resolve_hyperparams(cls, entry, {})
 
 
 def test_eval_freq_adds_evaluation(tmp_path):

@@ -48,7 +48,7 @@ def test_model_is_last_observed_transition(observed: list) -> None:
     for s in range(N_CELLS):
         assert model.observed_actions(s).tolist() == list(dict.fromkeys(a for t, a, *_ in observed if t == s))
     assert model.n_observed_pairs == len(last)
-    DynaModel.from_arrays(*model.arrays())
+    DynaModel.from_arrays(model.arrays(), **model.config)
 
 
 def _lopsided_model() -> DynaModel:
@@ -186,14 +186,13 @@ def test_callable_from_njit_and_round_trip() -> None:
     """The njit functions compose inside another njit kernel; from_arrays of copies continues bit-identically."""
     model = DynaModel(7, 3)
     q, rng = np.zeros((7, 3)), seed_state(5)
-    _kernel(q, *model.arrays(), rng, 40)
-    transitions, rewards, actions, states = (array.copy() for array in model.arrays())
-    restored = DynaModel.from_arrays(transitions, rewards, actions, states)
+    _kernel(q, *model.arrays().values(), rng, 40)
+    restored = DynaModel.from_arrays(model.arrays(), **model.config)
     assert restored.n_observed_pairs == model.n_observed_pairs > 0
     q_copy, rng_copy = q.copy(), rng.copy()
-    _kernel(q, *model.arrays(), rng, 30)
-    _kernel(q_copy, *restored.arrays(), rng_copy, 30)
-    for original, copy in zip(model.arrays(), restored.arrays(), strict=True):
+    _kernel(q, *model.arrays().values(), rng, 30)
+    _kernel(q_copy, *restored.arrays().values(), rng_copy, 30)
+    for original, copy in zip(model.arrays().values(), restored.arrays().values(), strict=True):
         assert np.array_equal(original, copy)
     assert np.array_equal(q, q_copy)
 
@@ -230,14 +229,12 @@ def test_from_arrays_refuses_damaged_arrays(damage: str) -> None:
     model = DynaModel(N_CELLS, N_ACTIONS)
     for s, a, s_next in [(0, 1, 2), (0, 0, 1), (2, 2, 0), (1, 1, 1)]:
         model.update(s, a, s_next, 0.5, s == 2)
-    DynaModel.from_arrays(*model.arrays())
-    arrays = {
-        name: array.copy() for name, array in zip(("transitions", "rewards", "actions", "states"), model.arrays(), strict=True)
-    }
+    DynaModel.from_arrays(model.arrays(), **model.config)
+    arrays = {name: array.copy() for name, array in model.arrays().items()}
     error, damage_fn = DAMAGE[damage]
     damage_fn(arrays)
     with pytest.raises(error):
-        DynaModel.from_arrays(**arrays)
+        DynaModel.from_arrays(arrays, **model.config)
 
 
 @pytest.mark.parametrize(

@@ -50,7 +50,7 @@ def test_reward_replacement_keeps_best_by_reward_then_arrival(capacity: int, add
         assert_heap_order(table)
     assert table.n_added == len(added)
     assert table.size == min(len(added), capacity)
-    ExperienceTable.from_arrays(*table.arrays(), n_cells=5, n_actions=2)
+    ExperienceTable.from_arrays(table.arrays(), **{**table.config, "n_cells": 5, "n_actions": 2})
 
 
 @settings(max_examples=200, deadline=None)
@@ -62,7 +62,7 @@ def test_time_replacement_keeps_last_m(capacity: int, added: list) -> None:
     assert slots == [n % capacity for n in range(len(added))]
     first = max(0, len(added) - capacity)
     assert stored(table) == {k: added[k] for k in range(first, len(added))}
-    ExperienceTable.from_arrays(*table.arrays(), n_cells=5, n_actions=2)
+    ExperienceTable.from_arrays(table.arrays(), **{**table.config, "n_cells": 5, "n_actions": 2})
 
 
 def test_reward_replacement_ties_and_return_values() -> None:
@@ -156,14 +156,20 @@ def test_callable_from_njit_and_round_trip(replacement: str) -> None:
     """The njit functions compose inside another njit kernel; from_arrays of copies continues bit-identically."""
     table = ExperienceTable(16, replacement)
     q, rng = np.zeros((6, 2)), seed_state(5)
-    _kernel(q, *table.arrays(), rng, 50)
-    transitions, rewards, heap, counters = (array.copy() for array in table.arrays())
-    restored = ExperienceTable.from_arrays(transitions, rewards, heap, counters, n_cells=6, n_actions=2)
+    _kernel(q, *table.arrays().values(), rng, 50)
+    transitions, rewards, heap, counters = (array.copy() for array in table.arrays().values())
+    restored = ExperienceTable.from_arrays(
+        {"transitions": transitions, "rewards": rewards, "heap": heap, "counters": counters},
+        buffer_size=16,
+        replacement=replacement,
+        n_cells=6,
+        n_actions=2,
+    )
     assert restored.replacement == replacement and restored.size == 16 and restored.n_added == 50
     q_copy, rng_copy = q.copy(), rng.copy()
-    _kernel(q, *table.arrays(), rng, 30)
-    _kernel(q_copy, *restored.arrays(), rng_copy, 30)
-    for original, copy in zip(table.arrays(), restored.arrays(), strict=True):
+    _kernel(q, *table.arrays().values(), rng, 30)
+    _kernel(q_copy, *restored.arrays().values(), rng_copy, 30)
+    for original, copy in zip(table.arrays().values(), restored.arrays().values(), strict=True):
         assert np.array_equal(original, copy)
     assert np.array_equal(q, q_copy)
 
@@ -199,34 +205,36 @@ def test_from_arrays_refuses_damaged_arrays(damage: str) -> None:
     """from_arrays refuses each kind of damage with the right exception type."""
     table = ExperienceTable(5, "reward")
     fill(table, [(k % 5, k % 2, (k + 1) % 5, float(k % 3), k % 4 == 0) for k in range(9)])
-    ExperienceTable.from_arrays(*table.arrays(), n_cells=5, n_actions=2)
-    arrays = {
-        name: array.copy() for name, array in zip(("transitions", "rewards", "heap", "counters"), table.arrays(), strict=True)
-    }
+    ExperienceTable.from_arrays(table.arrays(), **{**table.config, "n_cells": 5, "n_actions": 2})
+    arrays = {name: array.copy() for name, array in table.arrays().items()}
     error, damage_fn = DAMAGE[damage]
     damage_fn(arrays)
     with pytest.raises(error):
-        ExperienceTable.from_arrays(**arrays, n_cells=5, n_actions=2)
+        ExperienceTable.from_arrays(arrays, buffer_size=5, replacement="reward", n_cells=5, n_actions=2)
+
+
+def as_arrays(transitions: np.ndarray, rewards: np.ndarray, heap: np.ndarray, counters: np.ndarray) -> dict:
+    return {"transitions": transitions, "rewards": rewards, "heap": heap, "counters": counters}
 
 
 def test_from_arrays_refuses_damaged_fifo_and_partial_tables() -> None:
     """from_arrays refuses a FIFO table with a used heap or a shuffled ring, and a partial table with stray slots."""
     table = ExperienceTable(4, "time")
     fill(table, [(k, 0, k, 0.0, False) for k in range(6)])
-    transitions, rewards, heap, counters = (array.copy() for array in table.arrays())
+    transitions, rewards, heap, counters = (array.copy() for array in table.arrays().values())
     heap[0] = 0
     with pytest.raises(ValueError, match="heap"):
-        ExperienceTable.from_arrays(transitions, rewards, heap, counters)
-    transitions, rewards, heap, counters = (array.copy() for array in table.arrays())
+        ExperienceTable.from_arrays(as_arrays(transitions, rewards, heap, counters), buffer_size=4, replacement="time")
+    transitions, rewards, heap, counters = (array.copy() for array in table.arrays().values())
     transitions[[0, 1]] = transitions[[1, 0]]
     with pytest.raises(ValueError, match="arrival"):
-        ExperienceTable.from_arrays(transitions, rewards, heap, counters)
+        ExperienceTable.from_arrays(as_arrays(transitions, rewards, heap, counters), buffer_size=4, replacement="time")
     partial = ExperienceTable(4, "reward")
     fill(partial, [(0, 0, 0, 1.0, False)])
-    transitions, rewards, heap, counters = (array.copy() for array in partial.arrays())
+    transitions, rewards, heap, counters = (array.copy() for array in partial.arrays().values())
     rewards[3] = 2.0
     with pytest.raises(ValueError, match="not filled"):
-        ExperienceTable.from_arrays(transitions, rewards, heap, counters)
+        ExperienceTable.from_arrays(as_arrays(transitions, rewards, heap, counters), buffer_size=4, replacement="reward")
 
 
 @pytest.mark.parametrize(
@@ -253,4 +261,4 @@ def test_add_rejects_bad_experiences() -> None:
     with pytest.raises(ValueError, match="reward"):
         table.add(0, 0, 0, float("inf"), False)
     with pytest.raises(ValueError, match="NaN"):
-        table_add(*table.arrays(), 0, 0, 0, float("nan"), False)
+        table_add(*table.arrays().values(), 0, 0, 0, float("nan"), False)

@@ -22,9 +22,9 @@ import pytest
 import yaml
 
 import sb3_ertsq
-from sb3_ertsq.envs import NATIVE_VEC_ENVS
-from sb3_ertsq.common.protocol import EpisodeRecorder
 from sb3_ertsq.common.tabular import TabularAlgorithm
+from sb3_ertsq.envs import NATIVE_VEC_ENVS
+from sb3_ertsq.experiment.protocol import EpisodeRecorder
 
 GOLDEN_FILE = Path(__file__).with_name("golden_hashes.json")
 HYPERPARAMS = Path(__file__).resolve().parents[1] / "scripts" / "hyperparams"

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_ertsq.common.protocol import bootstrap_episodes_to_threshold, episodes_to_threshold
+from sb3_ertsq.experiment.protocol import bootstrap_episodes_to_threshold, episodes_to_threshold
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "learning_curves.py"
 

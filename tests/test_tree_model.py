@@ -11,7 +11,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.common.tree_model import (
+from sb3_ertsq.common.tree_kernels import (
+    tree_add_sample,
+    tree_count_planning,
+    tree_insert,
+    tree_lookup,
+    tree_predict,
+    tree_split_key,
+    tree_try_split,
+)
+from sb3_ertsq.common.tree_layout import (
     BOX_LOW,
     LEFT,
     META_SIZE,
@@ -21,15 +30,8 @@ from sb3_ertsq.common.tree_model import (
     RIGHT,
     SPLIT_DIM,
     SPLIT_VALUE,
-    TreeModel,
-    tree_add_sample,
-    tree_count_planning,
-    tree_insert,
-    tree_lookup,
-    tree_predict,
-    tree_split_key,
-    tree_try_split,
 )
+from sb3_ertsq.common.tree_model import TreeModel
 
 # ---------------------------------------------------------------------------------------------------------------
 # Random insert sequences
@@ -521,9 +523,9 @@ def test_kernels_compose_like_tree_insert():
         act = int(case_gen.integers(3))
         s2 = s + (0.1 if s[0] < 0.3 else -0.05) * (act + 1)
         r = float(s[1] > 0.6)
-        split_a = tree_insert(*a.tree_arrays(), s, act, s2, r, False)
-        leaf = tree_add_sample(*b.tree_arrays(), s, act, s2, r, False)
-        split_b = tree_split_key(b.leaf_stats, b.params, leaf, act) >= 0 and tree_try_split(*b.tree_arrays(), leaf, act)
+        split_a = tree_insert(*a.arrays().values(), s, act, s2, r, False)
+        leaf = tree_add_sample(*b.arrays().values(), s, act, s2, r, False)
+        split_b = tree_split_key(b.leaf_stats, b.params, leaf, act) >= 0 and tree_try_split(*b.arrays().values(), leaf, act)
         assert split_a == split_b
         if case_gen.random() < 0.3:
             leaf = tree_lookup(a.node_int, a.node_float, s)
@@ -608,7 +610,7 @@ def test_from_arrays_refuses_damaged_arrays():
             pytest.fail(what)
     with pytest.raises(ValueError, match="shape"):
         TreeModel.from_arrays({**model.arrays(), "meta": np.zeros(META_SIZE + 1, dtype=np.int64)}, **model.config)
-    with pytest.raises(ValueError, match="dtype"):
+    with pytest.raises(TypeError, match="dtype"):
         TreeModel.from_arrays({**model.arrays(), "node_int": model.node_int.astype(np.int32)}, **model.config)
     with pytest.raises(ValueError, match="missing"):
         TreeModel.from_arrays({"meta": model.meta}, **model.config)

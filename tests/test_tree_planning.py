@@ -6,14 +6,15 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.common.tree_model import TreeModel, tree_lookup
-from sb3_ertsq.common.tree_planning import recorded_state_leaf
+from sb3_ertsq.common.tree_kernels import descend, tree_lookup
+from sb3_ertsq.common.tree_model import TreeModel
 
 
 @settings(max_examples=30, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.integers(1, 3))
 def test_leaf_cache_agrees_with_lookup_while_the_tree_splits(seed, n_dims):
-    """The cached walk finds the same leaf as a lookup from the root, however the tree split in between."""
+    """The walk down from a recorded state's last leaf (recorded_state_leaf) finds the leaf a lookup from the root finds,
+    however the tree split in between."""
     rng = np.random.default_rng(seed)
     model = TreeModel(n_dims, 2, np.zeros(n_dims), np.ones(n_dims), 0.05, 4, 0.01, 0.01, memory=400, max_leaves=64)
     points = rng.uniform(0, 1, size=(50, n_dims))
@@ -25,6 +26,6 @@ def test_leaf_cache_agrees_with_lookup_while_the_tree_splits(seed, n_dims):
             model.insert(state, int(rng.integers(2)), state + np.where(state > 0.5, 0.2, -0.1), float(state[0] > 0.3), False)
         for row in rng.integers(len(points), size=10):
             expected = tree_lookup(model.node_int, model.node_float, points[row])
-            assert recorded_state_leaf(model.node_int, model.node_float, cache, int(row), points[row]) == expected
+            cache[row] = descend(model.node_int, model.node_float, cache[row], points[row])
             assert cache[row] == expected
     assert model.n_leaves > 1

@@ -26,12 +26,13 @@ Every operation is an ``@numba.njit`` function over these arrays, callable from 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numba as nb
 import numpy as np
 
-from sb3_ertsq.common.experience_table import _check_array
+from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.kernels import q_update
 from sb3_ertsq.common.rng import randint
 from sb3_ertsq.common.validation import check_int
@@ -107,14 +108,18 @@ def model_plan(
     """Algorithm 1 steps 5-8 repeated ``n_updates`` times; returns the sum of |TD errors|.
 
     Draws exactly as :func:`model_sample` (two draws per update); a model with nothing observed does nothing and
-    returns 0.0.
+    returns 0.0. Returns NaN, at once, when an update would make Q non-finite (that update is not applied).
     """
     total = 0.0
     if states[0] == 0:
         return total
     for _ in range(n_updates):
         s, a = model_sample(actions, states, rng)
-        total += abs(model_backup(q, transitions, rewards, s, a, learning_rate, gamma))
+        td_error = model_backup(q, transitions, rewards, s, a, learning_rate, gamma)
+        if td_error != td_error:
+            # an update that would make Q non-finite: refused, and planning stops
+            return math.nan
+        total += abs(td_error)
     return total
 
 
@@ -131,7 +136,7 @@ def _first_occurrence_list(name: str, row: np.ndarray, bound: int) -> np.ndarray
     return items
 
 
-class DynaModel:
+class DynaModel(ModelComponent):
     """The last-seen tabular model of Dyna-Q (paper Algorithm 1); layout in the module docstring.
 
     The arrays are public attributes; pass :meth:`arrays` to the compiled kernels. The wrapper's own methods are for
@@ -141,6 +146,8 @@ class DynaModel:
     :param n_actions: number of actions A (>= 1)
     """
 
+    ARRAY_NAMES = ARRAY_NAMES
+    description = "Dyna model"
     transitions: np.ndarray
     rewards: np.ndarray
     actions: np.ndarray
@@ -157,27 +164,9 @@ class DynaModel:
         self.states = np.full(n_cells + 1, -1, dtype=np.int64)
         self.states[0] = 0
 
-    @classmethod
-    def from_arrays(cls, transitions: np.ndarray, rewards: np.ndarray, actions: np.ndarray, states: np.ndarray) -> DynaModel:
-        """A model over the given arrays (not copied), after checking they are an undamaged model.
-
-        Raises TypeError for a wrong dtype and ValueError for a wrong shape or inconsistent content, naming what is wrong.
-        """
-        shape: Any = getattr(transitions, "shape", type(transitions).__name__)
-        if not isinstance(transitions, np.ndarray) or transitions.ndim != 3 or min(shape) < 1 or shape[2] != 2:
-            raise ValueError(f"transitions must have shape (n_cells >= 1, n_actions >= 1, 2), got {shape}")
-        n_cells, n_actions = transitions.shape[:2]
-        model = cls.__new__(cls)
-        model.transitions = _check_array("transitions", transitions, np.int64, (n_cells, n_actions, 2))
-        model.rewards = _check_array("rewards", rewards, np.float64, (n_cells, n_actions))
-        model.actions = _check_array("actions", actions, np.int64, (n_cells, n_actions + 1))
-        model.states = _check_array("states", states, np.int64, (n_cells + 1,))
-        model.validate()
-        return model
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(transitions, rewards, actions, states)``: ``ARRAY_NAMES``, in :func:`model_update`'s argument order."""
-        return self.transitions, self.rewards, self.actions, self.states
+    @property
+    def config(self) -> dict[str, Any]:
+        return {"n_cells": self.n_cells, "n_actions": self.n_actions}
 
     def validate(self) -> None:
         """Raise ValueError unless the arrays hold a consistent model (see :meth:`from_arrays`)."""
@@ -264,7 +253,9 @@ class DynaModel:
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
-        return bool(model_update(*self.arrays(), s, a, s_next, reward, bool(terminal)))
+        return bool(
+            model_update(self.transitions, self.rewards, self.actions, self.states, s, a, s_next, reward, bool(terminal))
+        )
 
     def predict(self, s: int, a: int) -> tuple[int, float, bool]:
         """Model(s, a) = (s', r, terminal); ValueError if (s, a) was never observed."""
@@ -282,4 +273,16 @@ class DynaModel:
     def plan(self, q: np.ndarray, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
         """``n_updates`` planning updates of ``q`` in place (Algorithm 1 steps 5-8); the sum of |TD errors|."""
         check_int("n_updates", n_updates, 0)
-        return float(model_plan(q, *self.arrays(), int(n_updates), float(learning_rate), float(gamma), rng))
+        return float(
+            model_plan(
+                q,
+                self.transitions,
+                self.rewards,
+                self.actions,
+                self.states,
+                int(n_updates),
+                float(learning_rate),
+                float(gamma),
+                rng,
+            )
+        )

@@ -165,3 +165,21 @@ def _is_monitored(env: gym.Env) -> bool:
             return True
         current = current.env
     return False
+
+
+def describe_env(venv: VecEnv | None) -> str:
+    """The env id of a VecEnv (its class name when it has none), for messages."""
+    inner: Any = venv
+    while isinstance(inner, VecEnvWrapper):
+        inner = inner.venv
+    env_id = getattr(inner, "env_id", None)
+    if env_id is None and isinstance(inner, DummyVecEnv):
+        spec = inner.envs[0].spec
+        env_id = spec.id if spec is not None else type(inner.envs[0].unwrapped).__name__
+    if env_id is None and isinstance(inner, VecEnv) and not isinstance(inner, DummyVecEnv):
+        try:
+            spec = inner.get_attr("spec", indices=[0])[0]
+            env_id = getattr(spec, "id", None)
+        except (AttributeError, EOFError, OSError):
+            env_id = None
+    return str(env_id or type(inner).__name__)

@@ -34,14 +34,16 @@ Every operation is an ``@numba.njit`` function over these arrays, callable from 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numba as nb
 import numpy as np
 
+from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.kernels import q_update
 from sb3_ertsq.common.rng import randint
-from sb3_ertsq.common.validation import check_int
+from sb3_ertsq.common.validation import check_choice, check_int
 
 REPLACEMENT_RULES = ("time", "reward")
 TIME, REWARD = 0, 1
@@ -181,6 +183,7 @@ def table_replay(
     """``n_updates`` eq. 3 updates of ``q`` from experiences drawn uniformly with replacement; returns the sum of |TD errors|.
 
     Each update draws one slot from ``rng`` (as :func:`table_sample`); an empty table does nothing and returns 0.0.
+    Returns NaN, at once, when an update would make Q non-finite (that update is not applied).
     """
     size = counters[CTR_SIZE]
     total = 0.0
@@ -199,23 +202,14 @@ def table_replay(
             learning_rate,
             gamma,
         )
+        if td_error != td_error:
+            # an update that would make Q non-finite: refused, and replay stops
+            return math.nan
         total += abs(td_error)
     return total
 
 
-def _check_array(name: str, array: Any, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
-    if not isinstance(array, np.ndarray):
-        raise TypeError(f"{name} must be a numpy array, got {type(array).__name__}")
-    if array.dtype != dtype:
-        raise TypeError(f"{name} must have dtype {np.dtype(dtype).name}, got {array.dtype}")
-    if array.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
-    if not (array.flags.c_contiguous and array.flags.writeable):
-        raise ValueError(f"{name} must be C-contiguous and writeable")
-    return array
-
-
-class ExperienceTable:
+class ExperienceTable(ModelComponent):
     """The experience table of Q-learning with experience replay (paper ref. [18]); layout in the module docstring.
 
     The arrays are public attributes; pass :meth:`arrays` to the compiled kernels. The wrapper's own methods are for
@@ -223,61 +217,48 @@ class ExperienceTable:
 
     :param buffer_size: capacity M, the number of experiences kept (>= 1)
     :param replacement: ``"time"`` (drop the oldest) or ``"reward"`` (keep the M highest rewards; ties to earlier arrivals)
+    :param n_cells: when given, stored cells must lie in [0, n_cells) (checked by :meth:`validate`)
+    :param n_actions: when given, stored actions must lie in [0, n_actions)
     """
 
+    ARRAY_NAMES = ARRAY_NAMES
+    description = "experience table"
     transitions: np.ndarray
     rewards: np.ndarray
     heap: np.ndarray
     counters: np.ndarray
 
-    def __init__(self, buffer_size: int, replacement: str = "time") -> None:
+    def __init__(
+        self, buffer_size: int, replacement: str = "time", n_cells: int | None = None, n_actions: int | None = None
+    ) -> None:
         capacity = check_int("buffer_size", buffer_size, 1)
-        if replacement not in REPLACEMENT_RULES:
-            raise ValueError(f"replacement must be one of {REPLACEMENT_RULES}, got {replacement!r}")
+        self.replacement = check_choice("replacement", replacement, REPLACEMENT_RULES)
+        self.n_cells = None if n_cells is None else check_int("n_cells", n_cells, 1)
+        self.n_actions = None if n_actions is None else check_int("n_actions", n_actions, 1)
         self.transitions = np.full((capacity, N_COLUMNS), -1, dtype=np.int64)
         self.rewards = np.zeros(capacity, dtype=np.float64)
         self.heap = np.full(capacity, -1, dtype=np.int64)
         self.counters = np.zeros(N_COUNTERS, dtype=np.int64)
         self.counters[CTR_RULE] = REPLACEMENT_RULES.index(replacement)
 
-    @classmethod
-    def from_arrays(
-        cls,
-        transitions: np.ndarray,
-        rewards: np.ndarray,
-        heap: np.ndarray,
-        counters: np.ndarray,
-        n_cells: int | None = None,
-        n_actions: int | None = None,
-    ) -> ExperienceTable:
-        """A table over the given arrays (not copied), after checking they are an undamaged table.
+    @property
+    def config(self) -> dict[str, Any]:
+        return {
+            "buffer_size": self.capacity,
+            "replacement": self.replacement,
+            "n_cells": self.n_cells,
+            "n_actions": self.n_actions,
+        }
 
-        ``n_cells`` / ``n_actions``, when given, also bound the stored cells and actions. Raises TypeError for a wrong
-        dtype and ValueError for a wrong shape or inconsistent content, naming what is wrong.
-        """
-        if not isinstance(transitions, np.ndarray) or transitions.ndim != 2 or transitions.shape[0] < 1:
-            shape = getattr(transitions, "shape", type(transitions).__name__)
-            raise ValueError(f"transitions must have shape (buffer_size >= 1, {N_COLUMNS}), got {shape}")
-        capacity = transitions.shape[0]
-        table = cls.__new__(cls)
-        table.transitions = _check_array("transitions", transitions, np.int64, (capacity, N_COLUMNS))
-        table.rewards = _check_array("rewards", rewards, np.float64, (capacity,))
-        table.heap = _check_array("heap", heap, np.int64, (capacity,))
-        table.counters = _check_array("counters", counters, np.int64, (N_COUNTERS,))
-        table.validate(n_cells, n_actions)
-        return table
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(transitions, rewards, heap, counters)``: ``ARRAY_NAMES``, in :func:`table_add`'s argument order."""
-        return self.transitions, self.rewards, self.heap, self.counters
-
-    def validate(self, n_cells: int | None = None, n_actions: int | None = None) -> None:
-        """Raise ValueError unless the arrays hold a consistent table (see :meth:`from_arrays`)."""
+    def validate(self) -> None:
+        """Raise ValueError unless the arrays hold a consistent table of this configuration."""
         transitions, rewards, counters = self.transitions, self.rewards, self.counters
         capacity = self.capacity
         rule, size, n_added = (int(v) for v in counters)
         if rule not in (TIME, REWARD):
             raise ValueError(f"counters[0] (replacement rule) must be 0 (time) or 1 (reward), got {rule}")
+        if rule != REPLACEMENT_RULES.index(self.replacement):
+            raise ValueError(f"the table holds replacement {REPLACEMENT_RULES[rule]!r}, expected {self.replacement!r}")
         if n_added < 0:
             raise ValueError(f"counters[2] (number of adds) must be >= 0, got {n_added}")
         if size != min(n_added, capacity):
@@ -285,7 +266,7 @@ class ExperienceTable:
         stored, free = transitions[:size], transitions[size:]
         if np.any(free != -1) or np.any(rewards[size:] != 0.0):
             raise ValueError(f"slots {size}..{capacity - 1} are not filled yet and must hold -1 (rewards 0.0)")
-        limits = {"cell": n_cells, "action": n_actions}
+        limits = {"cell": self.n_cells, "action": self.n_actions}
         for column, label, kind in ((COL_STATE, "s", "cell"), (COL_ACTION, "a", "action"), (COL_NEXT_STATE, "s'", "cell")):
             values = stored[:, column]
             if np.any(values < 0):
@@ -336,10 +317,6 @@ class ExperienceTable:
         return int(self.transitions.shape[0])
 
     @property
-    def replacement(self) -> str:
-        return REPLACEMENT_RULES[int(self.counters[CTR_RULE])]
-
-    @property
     def size(self) -> int:
         return int(self.counters[CTR_SIZE])
 
@@ -361,7 +338,11 @@ class ExperienceTable:
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
-        return int(table_add(*self.arrays(), int(s), int(a), int(s_next), reward, bool(terminal)))
+        return int(
+            table_add(
+                self.transitions, self.rewards, self.heap, self.counters, int(s), int(a), int(s_next), reward, bool(terminal)
+            )
+        )
 
     def sample(self, rng: np.ndarray) -> int:
         """A stored slot drawn uniformly with ``rng`` (an rng state array), -1 if empty."""

@@ -1,10 +1,18 @@
-"""Compiled pieces shared by every tabular algorithm: the Q-learning update (eq. 3) and ε-greedy acting."""
+"""Compiled pieces shared by every tabular algorithm: the Q-learning update (eq. 3), ε-greedy acting, and the parts of
+a step kernel that every algorithm runs the same way (the input check, the real update, advancing i_t).
+
+The functions taking ``a`` take an algorithm's kernel arrays (:mod:`sb3_ertsq.common.kernel_arrays`).
+"""
 
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import numba as nb
 import numpy as np
 
+from sb3_ertsq.common.faults import NON_FINITE_OBSERVATION, NON_FINITE_REWARD, NON_FINITE_UPDATE, OK
 from sb3_ertsq.common.rng import randint, uniform
 
 # Slots of the per-model ``stats`` accumulator (float64), read and cleared by the logging callbacks.
@@ -15,11 +23,9 @@ STAT_PLANNING_UPDATES = 3
 N_STATS = 4
 
 
-@nb.njit(cache=True, error_model="numpy")
-def q_update(
-    q: np.ndarray, s: int, a: int, r: float, s_next: int, terminal: bool, learning_rate: float, gamma: float
-) -> float:
-    """eq. 3: Q(s,a) <- (1-β)Q(s,a) + β(r + γ max_a' Q(s',a')); no bootstrap past a terminal state. Returns δ."""
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def q_target(q: np.ndarray, r: float, s_next: int, terminal: bool, gamma: float) -> float:
+    """The target of eq. 3: r + γ max_a' Q(s', a'), or r alone past a terminal state."""
     target = r
     if not terminal:
         best = q[s_next, 0]
@@ -27,8 +33,22 @@ def q_update(
             if q[s_next, b] > best:
                 best = q[s_next, b]
         target += gamma * best
-    delta = target - q[s, a]
-    q[s, a] += learning_rate * delta
+    return target
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def q_update(
+    q: np.ndarray, s: int, a: int, r: float, s_next: int, terminal: bool, learning_rate: float, gamma: float
+) -> float:
+    """eq. 3: Q(s,a) <- Q(s,a) + β(r + γ max_a' Q(s',a') - Q(s,a)). Returns δ.
+
+    An update whose result would not be finite is not applied and returns NaN.
+    """
+    delta = q_target(q, r, s_next, terminal, gamma) - q[s, a]
+    value = q[s, a] + learning_rate * delta
+    if not math.isfinite(value):
+        return math.nan
+    q[s, a] = value
     return delta
 
 
@@ -63,47 +83,50 @@ def epsilon_greedy(q: np.ndarray, cells: np.ndarray, exploration_rate: float, rn
 
 
 @nb.njit(cache=True, error_model="numpy")
-def advance(state: np.ndarray, cell: np.ndarray, reset_state: np.ndarray, reset_cell: np.ndarray) -> None:
-    """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
-    state[:] = reset_state
-    cell[:] = reset_cell
+def step_fault(a: Any, learning_rate: float, gamma: float) -> int:
+    """Whether the step's real transitions must be refused, checked before any array is touched (faults module).
+
+    Non-finite rewards or observations (i_{t+1} or the reset observation), or an eq. 3 update that would not be
+    finite; OK (0) when the step may be learnt.
+    """
+    for k in range(a.rewards.shape[0]):
+        if not math.isfinite(a.rewards[k]):
+            return NON_FINITE_REWARD
+        for d in range(a.next_state.shape[1]):
+            if not (math.isfinite(a.next_state[k, d]) and math.isfinite(a.reset_state[k, d])):
+                return NON_FINITE_OBSERVATION
+        s, action = a.cell[k], a.actions[k]
+        target = q_target(a.q, a.rewards[k], a.next_cell[k], a.terminated[k], gamma)
+        if not math.isfinite(a.q[s, action] + learning_rate * (target - a.q[s, action])):
+            return NON_FINITE_UPDATE
+    return OK
 
 
 @nb.njit(cache=True, error_model="numpy")
-def real_updates(
-    q: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    rewards: np.ndarray,
-    next_cell: np.ndarray,
-    terminated: np.ndarray,
-    learning_rate: float,
-    gamma: float,
-    stats: np.ndarray,
-) -> None:
+def real_updates(a: Any, learning_rate: float, gamma: float) -> None:
     """Algorithm 2, step 6: eq. 3 on the real transition of every env copy."""
-    for k in range(cell.shape[0]):
-        delta = q_update(q, cell[k], actions[k], rewards[k], next_cell[k], terminated[k], learning_rate, gamma)
-        stats[STAT_REAL_TD] += abs(delta)
-        stats[STAT_REAL_UPDATES] += 1.0
+    for k in range(a.cell.shape[0]):
+        delta = abs(
+            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], learning_rate, gamma)
+        )
+        a.stats[STAT_REAL_TD] += delta
+        a.stats[STAT_REAL_UPDATES] += 1.0
 
 
 @nb.njit(cache=True, error_model="numpy")
-def real_updates_tracking(
-    q: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    rewards: np.ndarray,
-    next_cell: np.ndarray,
-    terminated: np.ndarray,
-    learning_rate: float,
-    gamma: float,
-    stats: np.ndarray,
-    delta_q: np.ndarray,
-) -> None:
-    """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``delta_q`` (ΔQ of eq. 13)."""
-    for k in range(cell.shape[0]):
-        delta = q_update(q, cell[k], actions[k], rewards[k], next_cell[k], terminated[k], learning_rate, gamma)
-        delta_q[cell[k], actions[k]] = abs(delta)
-        stats[STAT_REAL_TD] += abs(delta)
-        stats[STAT_REAL_UPDATES] += 1.0
+def real_updates_tracking(a: Any, learning_rate: float, gamma: float) -> None:
+    """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13)."""
+    for k in range(a.cell.shape[0]):
+        delta = abs(
+            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], learning_rate, gamma)
+        )
+        a.delta_q[a.cell[k], a.actions[k]] = delta
+        a.stats[STAT_REAL_TD] += delta
+        a.stats[STAT_REAL_UPDATES] += 1.0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def advance(a: Any) -> None:
+    """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
+    a.state[:] = a.reset_state
+    a.cell[:] = a.reset_cell

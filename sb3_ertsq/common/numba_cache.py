@@ -31,7 +31,7 @@ from numba.core import caching
 
 CACHE_DIR_ENV_VAR = "SB3_ERTSQ_CACHE_DIR"
 # numba >= 0.61 names it CacheImpl, earlier versions _CacheImpl
-_CACHE_IMPL: Any = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+_CACHE_IMPL: Any = vars(caching).get("CacheImpl") or vars(caching)["_CacheImpl"]
 # Folders of other versions not used for this long are removed.
 MAX_UNUSED_SECONDS = 7 * 24 * 3600
 

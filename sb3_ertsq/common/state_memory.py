@@ -20,13 +20,14 @@ The njit functions ``state_memory_record(rows, table, meta, state, rng)`` and
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import Any
 
 import numba as nb
 import numpy as np
 
+from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.rng import RNG_STATE_SIZE, randint
+from sb3_ertsq.common.validation import check_int
 
 SIZE, N_SEEN = 0, 1
 META_SIZE = 2
@@ -177,56 +178,35 @@ def _table_size(capacity: int) -> int:
     return size
 
 
-class StateMemory:
+class StateMemory(ModelComponent):
     """I_R: at most ``capacity`` distinct continuous states, a reservoir sample once full (see the module docstring).
 
     :param n_dims: dimensions d of the continuous state
     :param capacity: the most states kept
     """
 
+    ARRAY_NAMES = ARRAY_NAMES
+    description = "state memory (I_R)"
+
     def __init__(self, n_dims: int, capacity: int) -> None:
-        for name, value in (("n_dims", n_dims), ("capacity", capacity)):
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"{name} must be an int, got {value!r}")
-            if value < 1:
-                raise ValueError(f"{name} must be >= 1, got {value}")
-        self.n_dims = int(n_dims)
-        self.capacity = int(capacity)
+        self.n_dims = check_int("n_dims", n_dims, 1)
+        self.capacity = check_int("capacity", capacity, 1)
         self.rows = np.zeros((self.capacity, self.n_dims), dtype=np.float64)
         self.table = np.full(_table_size(self.capacity), -1, dtype=np.int64)
         self.meta = np.zeros(META_SIZE, dtype=np.int64)
 
     @property
-    def config(self) -> dict[str, int]:
+    def config(self) -> dict[str, Any]:
         return {"n_dims": self.n_dims, "capacity": self.capacity}
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The whole state: the live arrays (not copies)."""
-        return {name: getattr(self, name) for name in ARRAY_NAMES}
-
-    @classmethod
-    def from_arrays(cls, arrays: Mapping[str, np.ndarray], *, copy: bool = True, **config: Any) -> StateMemory:
-        """A memory over saved ``arrays``, checked against ``config`` and the hash table's invariants."""
-        memory = cls(**config)
-        if not isinstance(arrays, Mapping) or set(arrays) != set(ARRAY_NAMES):
-            raise ValueError(f"state memory arrays must be a mapping with exactly the keys {list(ARRAY_NAMES)}")
-        for name in ARRAY_NAMES:
-            template, value = getattr(memory, name), arrays[name]
-            if not isinstance(value, np.ndarray) or value.shape != template.shape or value.dtype != template.dtype:
-                raise ValueError(
-                    f"state memory arrays: {name} must be a {template.dtype} array of shape {template.shape}, "
-                    f"got {getattr(value, 'dtype', type(value).__name__)} {getattr(value, 'shape', '')}"
-                )
-            if not copy and not (value.flags.c_contiguous and value.flags.writeable):
-                raise ValueError(f"state memory arrays: {name} must be C-contiguous and writeable to be adopted")
-            setattr(memory, name, np.array(value, order="C", copy=True) if copy else value)
-        size = int(memory.meta[SIZE]) if 0 <= memory.meta[SIZE] <= memory.capacity else 0
-        if not np.all(np.isfinite(memory.rows)) or np.any(memory.rows[size:] != 0.0):
+    def validate(self) -> None:
+        """Raise ValueError unless the rows are finite and the hash table indexes the stored rows exactly once."""
+        size = int(self.meta[SIZE]) if 0 <= self.meta[SIZE] <= self.capacity else 0
+        if not np.all(np.isfinite(self.rows)) or np.any(self.rows[size:] != 0.0):
             raise ValueError("state memory arrays: rows hold NaN/infinite values or unused rows are not zero")
-        code = state_memory_check(memory.rows, memory.table, memory.meta)
+        code = state_memory_check(self.rows, self.table, self.meta)
         if code != 0:
             raise ValueError("state memory arrays: " + _CHECK_MESSAGES[code])
-        return memory
 
     def _state(self, state: Any) -> np.ndarray:
         arr = np.ascontiguousarray(state, dtype=np.float64).reshape(-1)

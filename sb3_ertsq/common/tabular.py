@@ -8,7 +8,6 @@ model and planning by contributing arrays and one compiled per-step kernel (see 
 
 from __future__ import annotations
 
-import functools
 import io
 import os
 import pathlib
@@ -30,8 +29,12 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_ertsq.common.component import ModelComponent
+from sb3_ertsq.common.default_callbacks import attach_default_callbacks
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid
-from sb3_ertsq.common.env_util import Bounds, make_discretized_vec_env
+from sb3_ertsq.common.env_util import Bounds, describe_env, make_discretized_vec_env
+from sb3_ertsq.common.faults import DESCRIPTIONS, NonFiniteValueError
+from sb3_ertsq.common.kernel_arrays import bind_kernel, make_kernel_arrays
 from sb3_ertsq.common.kernels import (
     N_STATS,
     STAT_PLANNING_TD,
@@ -46,6 +49,7 @@ from sb3_ertsq.common.transitions import TransitionSource, VecEnvTransitions
 from sb3_ertsq.common.validation import check_real
 
 SelfTabularAlgorithm = TypeVar("SelfTabularAlgorithm", bound="TabularAlgorithm")
+ComponentT = TypeVar("ComponentT", bound=ModelComponent)
 
 # Errors raised while reading a damaged or truncated model file.
 _READ_ERRORS = (
@@ -88,6 +92,8 @@ class TabularAlgorithm(BaseAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[TabularPolicy]]] = {"TabularPolicy": TabularPolicy}  # type: ignore[assignment]
+    # the StructRef of the step kernel's arrays (sb3_ertsq.common.kernel_arrays)
+    kernel_arrays: ClassVar[type]
     policy: TabularPolicy
     learner_state: ArrayBank
 
@@ -179,12 +185,28 @@ class TabularAlgorithm(BaseAlgorithm):
         self.learner_state = ArrayBank()
         self.learner_state.add("rng_state", seed_state(self.seed))
         self.learner_state.add("stats", np.zeros(N_STATS))
+        self._components: dict[str, ModelComponent] = {}
+        for prefix, component in self._make_components().items():
+            for name, array in component.arrays().items():
+                self.learner_state.add(f"{prefix}_{name}", array)
+            # the algorithm's view of the component: the same object over the live buffers, validated at load
+            live = {name: self._array(f"{prefix}_{name}") for name in component.ARRAY_NAMES}
+            self._components[prefix] = type(component).from_arrays(live, copy=False, validate=False, **component.config)
         self._setup_learner_state()
         self._transient_reset()
         self._predict_rng = np.random.default_rng(self.seed)
 
+    def _make_components(self) -> dict[str, ModelComponent]:
+        """The subclass's fresh model components by buffer prefix (their arrays become ``<prefix>_<name>`` buffers)."""
+        return {}
+
     def _setup_learner_state(self) -> None:
-        """Register the subclass's model / replay arrays on ``self.learner_state``."""
+        """Register the subclass's other learned arrays on ``self.learner_state``."""
+
+    def _component(self, prefix: str, kind: type[ComponentT]) -> ComponentT:
+        component = self._components[prefix]
+        assert isinstance(component, kind)
+        return component
 
     @property
     def beta(self) -> float:
@@ -204,36 +226,39 @@ class TabularAlgorithm(BaseAlgorithm):
         return self.learner_state.view(name)
 
     # ------------------------------------------------------------------ the per-step kernel
-    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        """The compiled step of this algorithm and its arguments after the common ones (or all its scalars, for
-        subclasses that bind their arrays themselves in :meth:`_bind_kernel`).
+    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
+        """The compiled step of this algorithm and its hyperparameters: ``kernel(arrays, *hyperparameters)``.
 
-        The kernel is called once per env step as ``kernel(q, rng, stats, state, cell, actions, next_state, next_cell,
-        reset_state, reset_cell, rewards, terminated, *extra)``: it learns from the transition, plans, advances
-        i_t to the reset observation and writes the next ε-greedy actions into ``actions``.
+        It is called once per env step (sb3_ertsq.common.kernel_arrays): it learns from the transition, plans,
+        advances i_t to the reset observation, writes the next ε-greedy actions into ``actions`` and returns 0, or
+        refuses the transition and returns a fault code (sb3_ertsq.common.faults).
         """
         raise NotImplementedError
 
+    def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
+        """Kernel arrays that are derived afresh on every ``learn()`` and never saved (none by default)."""
+        return {}
+
     def _bind_kernel(
         self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
-    ) -> Callable[[], None]:
-        kernel, extra = self._step_kernel()
-        common = (
-            self.policy.q_table,
-            self._array("rng_state"),
-            self._array("stats"),
-            state,
-            cell,
-            actions,
-            source.next_state,
-            source.next_cell,
-            source.reset_state,
-            source.reset_cell,
-            source.rewards,
-            source.terminated,
-        )
-        # functools.partial keeps the per-step call in C: one dispatch into the compiled kernel.
-        return functools.partial(kernel, *common, *extra)
+    ) -> Callable[[], int]:
+        kernel, hyperparameters = self._step_kernel()
+        arrays = {
+            **self.learner_state.views(),
+            "q": self.policy.q_table,
+            "rng": self._array("rng_state"),
+            "state": state,
+            "cell": cell,
+            "actions": actions,
+            "next_state": source.next_state,
+            "next_cell": source.next_cell,
+            "reset_state": source.reset_state,
+            "reset_cell": source.reset_cell,
+            "rewards": source.rewards,
+            "terminated": source.terminated,
+            **self._transient_kernel_arrays(),
+        }
+        return bind_kernel(kernel, make_kernel_arrays(self.kernel_arrays, arrays), *hyperparameters)
 
     def _transition_source(self) -> TransitionSource:
         assert self.env is not None
@@ -294,20 +319,14 @@ class TabularAlgorithm(BaseAlgorithm):
         return self
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
-        """SB3's callback set-up, plus the default logging callbacks whenever the logger writes somewhere.
-
-        See :func:`sb3_ertsq.callbacks.attach_default_callbacks` (it also swaps SB3's progress bar, which updates
-        tqdm on every call, for one that updates every 1000 calls).
-        """
-        from sb3_ertsq.callbacks import attach_default_callbacks
-
+        """SB3's callback set-up, plus the default logging callbacks (sb3_ertsq.common.default_callbacks)."""
         return super()._init_callback(attach_default_callbacks(self, callback, progress_bar), progress_bar=False)
 
     def _learn_loop(
         self,
         total_timesteps: int,
         source: TransitionSource,
-        learn_step: Callable[[], None],
+        learn_step: Callable[[], int],
         actions: np.ndarray,
         callback: BaseCallback,
         log_interval: int | None,
@@ -320,7 +339,9 @@ class TabularAlgorithm(BaseAlgorithm):
         while self.num_timesteps < total_timesteps:
             n_done = step_transitions(actions)
             self.num_timesteps += n_envs
-            learn_step()
+            fault = learn_step()
+            if fault:
+                self._raise_fault(fault, source)
             if source.infos is not infos:
                 infos = source.infos
                 callback.update_locals({"infos": infos})
@@ -328,6 +349,18 @@ class TabularAlgorithm(BaseAlgorithm):
                 self._on_episodes_end(source, n_done, log_interval)
             if not on_step():
                 break
+
+    def _raise_fault(self, fault: int, source: TransitionSource) -> None:
+        """The error of a step the kernel refused (nothing of it was learnt): which env copy, when, and what."""
+        rewards, states = source.rewards, np.concatenate([source.next_state, source.reset_state], axis=1)
+        bad = np.flatnonzero(~np.isfinite(rewards) | ~np.all(np.isfinite(states), axis=1))
+        copy = int(bad[0]) if bad.size else None
+        where = f"env copy {copy}" if copy is not None else f"one of the {source.n_envs} env copies"
+        values = f"reward {rewards.tolist()}, observation {source.next_state.tolist()}"
+        raise NonFiniteValueError(
+            f"{describe_env(self.env)}, {where}, at timestep {self.num_timesteps}: {DESCRIPTIONS[fault]} ({values}); "
+            "the step was not learnt and the model is unchanged by it"
+        )
 
     def _on_episodes_end(self, source: TransitionSource, n_done: int, log_interval: int | None) -> None:
         self._update_info_buffer(source.infos, source.dones)
@@ -490,5 +523,11 @@ class TabularAlgorithm(BaseAlgorithm):
             raise DamagedModelFileError(f"{origin}: {'; '.join(problems)}")
 
     def _learner_state_problems(self) -> list[str]:
-        """Invariant violations in the subclass's arrays (empty when sound)."""
-        return []
+        """Invariant violations in the model components' arrays (empty when sound)."""
+        problems = []
+        for component in self._components.values():
+            try:
+                component.validate()
+            except ValueError as error:
+                problems.append(f"the {component.description} is inconsistent: {error}")
+        return problems

@@ -8,135 +8,126 @@ ERTS-Q, uniformly random for tree-based Dyna-Q.
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable, Sequence
+import math
+from collections.abc import Sequence
 from typing import Any
 
 import numba as nb
 import numpy as np
 import torch as th
-from numba.core import types
 from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common import state_memory, tree_model
+from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.discretizer import cell_of
 from sb3_ertsq.common.env_util import Bounds
+from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
 from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES, q_update
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.state_memory import N_SEEN, StateMemory, state_memory_draw, state_memory_record
 from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.transitions import TransitionSource
-from sb3_ertsq.common.tree_model import (
-    LEFT,
-    RIGHT,
-    SPLIT_DIM,
-    SPLIT_RULES,
-    SPLIT_VALUE,
-    TreeModel,
-    tree_add_sample,
+from sb3_ertsq.common.tree_kernels import (
+    descend,
     tree_count_planning,
+    tree_insert,
     tree_predict_leaf,
-    tree_split_key,
-    tree_try_split,
 )
+from sb3_ertsq.common.tree_layout import SPLIT_RULES
+from sb3_ertsq.common.tree_model import TreeModel
 from sb3_ertsq.common.validation import check_choice, check_int, check_real
 
 
 @structref.register
-class PlanningArraysType(types.StructRef):
-    def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+class TreePlanningArraysType(KernelArraysType):
+    pass
 
 
-class PlanningArrays(structref.StructRefProxy):
-    """Every array one learning step of ERTSQ / TreeDynaQ touches, handed to the compiled kernel as one argument.
+class TreePlanningArrays(structref.StructRefProxy):
+    """Every array one learning step of ERTSQ / TreeDynaQ touches (n env copies, d dims, A actions, S cells).
 
-    numba unboxes each array argument on every call (~70 ns apiece); these ~30 arrays as separate arguments would
-    cost more than the whole planning. Fields (n env copies, d dims, A actions, S cells):
-
-    - the step's buffers: ``q`` (S, A), ``rng``, ``stats``, ``state`` (n, d), ``cell``, ``actions``, ``next_state``,
-      ``next_cell``, ``reset_state``, ``reset_cell``, ``rewards``, ``terminated`` (see ``TabularAlgorithm._step_kernel``);
-    - the tree model's seven arrays (``sb3_ertsq.common.tree_model``): ``node_int`` ... ``params``;
-    - I_R (``sb3_ertsq.common.state_memory``): ``ir_rows``, ``ir_table``, ``ir_meta``, and ``leaf_cache`` (the leaf each
-      recorded state was last found in, :func:`recorded_state_leaf`);
-    - the grid of discrete(·): ``low``, ``high``, ``bins``; scratch vectors ``mu``, ``next_point`` (d,);
-    - ``delta_q`` (S, A): ΔQ of eq. 13, |δ| of each pair's latest update.
+    - the step buffers (``STEP_FIELDS``);
+    - the tree model's seven arrays ``tree_node_int`` ... ``tree_params`` (:mod:`sb3_ertsq.common.tree_layout`);
+    - I_R (:mod:`sb3_ertsq.common.state_memory`): ``recorded_states_rows``, ``_table``, ``_meta``;
+    - ``delta_q`` (S, A): ΔQ of eq. 13, |δ| of each pair's latest update;
+    - derived, never saved: ``leaf_cache`` (the leaf each recorded state was last found in,
+      :func:`recorded_state_leaf`), the grid of discrete(·) ``grid_low``, ``grid_high``, ``grid_bins``, and scratch
+      vectors ``mu``, ``next_point`` (d,).
     """
 
 
-PLANNING_FIELDS = (
-    "q", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state", "reset_cell", "rewards",
-    "terminated", "node_int", "node_float", "leaf_stats", "sample_int", "sample_float", "meta", "params", "ir_rows",
-    "ir_table", "ir_meta", "leaf_cache", "low", "high", "bins", "mu", "next_point", "delta_q",
-)  # fmt: skip
-structref.define_proxy(PlanningArrays, PlanningArraysType, PLANNING_FIELDS)
+TRANSIENT_FIELDS = ("leaf_cache", "grid_low", "grid_high", "grid_bins", "mu", "next_point")
+define_kernel_arrays(
+    TreePlanningArrays,
+    TreePlanningArraysType,
+    (*component_fields("tree", TreeModel), *component_fields("recorded_states", StateMemory), "delta_q", *TRANSIENT_FIELDS),
+)
 
 
 @nb.njit(cache=True, error_model="numpy")
 def learn_model(a: Any) -> None:
     """Algorithm 2, steps 4 and 7, for every env copy: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree."""
     for k in range(a.state.shape[0]):
-        n_seen = a.ir_meta[N_SEEN]
-        row = state_memory_record(a.ir_rows, a.ir_table, a.ir_meta, a.state[k], a.rng)
-        if row >= 0 and a.ir_meta[N_SEEN] != n_seen:
+        n_seen = a.recorded_states_meta[N_SEEN]
+        row = state_memory_record(a.recorded_states_rows, a.recorded_states_table, a.recorded_states_meta, a.state[k], a.rng)
+        if row >= 0 and a.recorded_states_meta[N_SEEN] != n_seen:
             # a new state in this row: its leaf is found again from the root
             a.leaf_cache[row] = 0
-        # Update-TreeModel (Algorithm 3), as tree_insert but spelled out: a call that holds the rare split inside
-        # would cost numba's reference counting of the seven arrays on every step.
-        tree = (a.node_int, a.node_float, a.leaf_stats, a.sample_int, a.sample_float, a.meta, a.params)
-        leaf = tree_add_sample(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
-        if tree_split_key(a.leaf_stats, a.params, leaf, a.actions[k]) >= 0:
-            tree_try_split(*tree, leaf, a.actions[k])
+        # Update-TreeModel (Algorithm 3), as tree_insert: store the sample, then split its leaf if the conditions hold
+        tree = (
+            a.tree_node_int,
+            a.tree_node_float,
+            a.tree_leaf_stats,
+            a.tree_sample_int,
+            a.tree_sample_float,
+            a.tree_meta,
+            a.tree_params,
+        )
+        tree_insert(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
 
 
 @nb.njit(cache=True, error_model="numpy")
-def recorded_state_leaf(
-    node_int: np.ndarray, node_float: np.ndarray, leaf_cache: np.ndarray, row: int, point: np.ndarray
-) -> int:
+def recorded_state_leaf(a: Any, row: int) -> int:
     """The leaf holding I_R's state ``row``, found from the leaf it was in last time.
 
     Splits only ever refine a leaf, so that leaf is an ancestor of the current one and the walk down from it gives
     exactly :func:`tree_lookup`'s answer — usually in zero steps instead of the tree's depth.
     """
-    node = leaf_cache[row]
-    while node_int[node, LEFT] >= 0:
-        if point[node_int[node, SPLIT_DIM]] <= node_float[node, SPLIT_VALUE]:
-            node = node_int[node, LEFT]
-        else:
-            node = node_int[node, RIGHT]
-    leaf_cache[row] = node
-    return node
+    leaf = descend(a.tree_node_int, a.tree_node_float, a.leaf_cache[row], a.recorded_states_rows[row])
+    a.leaf_cache[row] = leaf
+    return leaf
 
 
 @nb.njit(cache=True, error_model="numpy")
 def draw_recorded_state(a: Any) -> tuple[int, int, int]:
     """Algorithm 4, step 2: a state i_t drawn uniformly from I_R, as (row, its leaf, s_t = discrete(i_t))."""
-    row = state_memory_draw(a.ir_meta, a.rng)
-    point = a.ir_rows[row]
-    return row, recorded_state_leaf(a.node_int, a.node_float, a.leaf_cache, row, point), cell_of(point, a.low, a.high, a.bins)
+    row = state_memory_draw(a.recorded_states_meta, a.rng)
+    leaf = recorded_state_leaf(a, row)
+    return row, leaf, cell_of(a.recorded_states_rows[row], a.grid_low, a.grid_high, a.grid_bins)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def simulated_update(a: Any, row: int, leaf: int, s: int, action: int, learning_rate: float, gamma: float) -> None:
+def simulated_update(a: Any, row: int, leaf: int, s: int, action: int, learning_rate: float, gamma: float) -> bool:
     """Algorithm 4, steps 4-6: predict (μ, r̄) for (i_t, ã), i_{t+1} = i_t + μ (eq. 17), eq. 3 on the cells.
 
     The planning step is counted for eq. 13 either way; when the leaf holds no sample of ã nothing is known to
-    simulate, and no Q-update is made.
+    simulate, and no Q-update is made. Returns False when the update would make Q non-finite (it is then not applied).
     """
-    tree_count_planning(a.node_int, leaf, action)
-    known, reward, terminal = tree_predict_leaf(a.leaf_stats, a.params, leaf, action, a.mu)
+    tree_count_planning(a.tree_node_int, leaf, action)
+    known, reward, terminal = tree_predict_leaf(a.tree_leaf_stats, a.tree_params, leaf, action, a.mu)
     if not known:
-        return
-    point = a.ir_rows[row]
+        return True
+    point = a.recorded_states_rows[row]
     for d in range(point.shape[0]):
         # eq. 17, kept inside the state space
-        a.next_point[d] = min(max(point[d] + a.mu[d], a.low[d]), a.high[d])
-    s_next = cell_of(a.next_point, a.low, a.high, a.bins)
+        a.next_point[d] = min(max(point[d] + a.mu[d], a.grid_low[d]), a.grid_high[d])
+    s_next = cell_of(a.next_point, a.grid_low, a.grid_high, a.grid_bins)
     delta = q_update(a.q, s, action, reward, s_next, terminal, learning_rate, gamma)
+    if not math.isfinite(delta):
+        return False
     a.delta_q[s, action] = abs(delta)
     a.stats[STAT_PLANNING_TD] += abs(delta)
     a.stats[STAT_PLANNING_UPDATES] += 1.0
+    return True
 
 
 class TreeModelAlgorithm(TabularAlgorithm):
@@ -166,6 +157,8 @@ class TreeModelAlgorithm(TabularAlgorithm):
     :param device: kept for SB3 compatibility; tables live on the CPU
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
+
+    kernel_arrays = TreePlanningArrays
 
     def __init__(
         self,
@@ -240,65 +233,34 @@ class TreeModelAlgorithm(TabularAlgorithm):
             "max_leaves": self.max_leaves,
         }
 
+    def _make_components(self) -> dict[str, ModelComponent]:
+        return {
+            "tree": TreeModel(**self._tree_config()),
+            "recorded_states": StateMemory(self.grid.n_dims, self.state_memory),
+        }
+
     def _setup_learner_state(self) -> None:
-        for name, array in TreeModel(**self._tree_config()).arrays().items():
-            self.learner_state.add(f"tree_{name}", array)
-        for name, array in StateMemory(self.grid.n_dims, self.state_memory).arrays().items():
-            self.learner_state.add(f"recorded_states_{name}", array)
         # ΔQ(s, a): |δ| of the pair's latest update, real or simulated (eq. 13 reads it; kept by both methods)
         self.learner_state.add("delta_q", np.zeros((self.grid.n_cells, self.n_actions)))
 
     @property
     def tree_model(self) -> TreeModel:
-        """The tree model over this algorithm's live arrays (no copy), for introspection."""
-        arrays = {name: self._array(f"tree_{name}") for name in tree_model.ARRAY_NAMES}
-        return TreeModel.from_arrays(arrays, copy=False, **self._tree_config())
+        """The tree model, a view of this algorithm's live buffers (for introspection)."""
+        return self._component("tree", TreeModel)
 
     @property
     def recorded_states(self) -> StateMemory:
-        """I_R over this algorithm's live arrays (no copy)."""
-        arrays = {name: self._array(f"recorded_states_{name}") for name in state_memory.ARRAY_NAMES}
-        return StateMemory.from_arrays(arrays, copy=False, n_dims=self.grid.n_dims, capacity=self.state_memory)
+        """I_R, a view of this algorithm's live buffers."""
+        return self._component("recorded_states", StateMemory)
 
-    def _learner_state_problems(self) -> list[str]:
-        problems = []
-        for what in ("tree_model", "recorded_states"):
-            try:
-                getattr(self, what)
-            except (ValueError, TypeError) as error:
-                problems.append(f"the {what.replace('_', ' ')} is inconsistent: {error}")
-        return problems
-
-    def _bind_kernel(
-        self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
-    ) -> Callable[[], None]:
-        kernel, scalars = self._step_kernel()
+    def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
         grid = self.grid
-        tree = tuple(self._array(f"tree_{name}") for name in tree_model.ARRAY_NAMES)
-        recorded = tuple(self._array(f"recorded_states_{name}") for name in state_memory.ARRAY_NAMES)
-        # The leaf cache is derived state: it starts at the root on every learn() call and is never saved.
-        leaf_cache = np.zeros(self.state_memory, dtype=np.int64)
-        arrays = PlanningArrays(
-            self.policy.q_table,
-            self._array("rng_state"),
-            self._array("stats"),
-            state,
-            cell,
-            actions,
-            source.next_state,
-            source.next_cell,
-            source.reset_state,
-            source.reset_cell,
-            source.rewards,
-            source.terminated,
-            *tree,
-            *recorded,
-            leaf_cache,
-            grid.low,
-            grid.high,
-            grid.bins,
-            np.zeros(grid.n_dims),
-            np.zeros(grid.n_dims),
-            self._array("delta_q"),
-        )
-        return functools.partial(kernel, arrays, *scalars)
+        return {
+            # derived state: the leaf cache starts at the root on every learn() call and is never saved
+            "leaf_cache": np.zeros(self.state_memory, dtype=np.int64),
+            "grid_low": grid.low,
+            "grid_high": grid.high,
+            "grid_bins": grid.bins,
+            "mu": np.zeros(grid.n_dims),
+            "next_point": np.zeros(grid.n_dims),
+        }

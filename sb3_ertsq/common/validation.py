@@ -5,10 +5,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 
 def check_real(name: str, value: Any, low: float, high: float, low_open: bool = False, high_open: bool = False) -> float:
     """``value`` as a float within the interval; ``TypeError`` for non-numbers, ``ValueError`` outside it."""
-    if isinstance(value, bool) or (not isinstance(value, (int, float)) and not hasattr(value, "__float__")):
+    if isinstance(value, (bool, np.bool_)) or (not isinstance(value, (int, float)) and not hasattr(value, "__float__")):
         raise TypeError(f"{name} must be a real number, got {value!r}")
     number = float(value)
     too_low = number <= low if low_open else number < low
@@ -21,7 +23,7 @@ def check_real(name: str, value: Any, low: float, high: float, low_open: bool = 
 
 def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
     """``value`` as an int >= low (and <= high); bools and floats are refused."""
-    if isinstance(value, bool) or (
+    if isinstance(value, (bool, np.bool_)) or (
         not isinstance(value, int) and not (hasattr(value, "__index__") and not isinstance(value, float))
     ):
         raise TypeError(f"{name} must be an int, got {value!r}")
@@ -36,3 +38,18 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in choices:
         raise ValueError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
     return value
+
+
+def check_vector(name: str, value: Any, n_dims: int, *, broadcast: bool = False) -> np.ndarray:
+    """``value`` as a finite float64 vector of ``n_dims`` entries (a scalar is repeated when ``broadcast``)."""
+    try:
+        vector = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of {n_dims} real numbers, got {value!r}") from None
+    if broadcast and vector.ndim == 0:
+        vector = np.full(n_dims, float(vector))
+    if vector.shape != (n_dims,):
+        raise ValueError(f"{name} must have shape ({n_dims},), got shape {vector.shape}")
+    if not np.all(np.isfinite(vector)):
+        raise ValueError(f"{name} must be finite, got {vector.tolist()}")
+    return np.ascontiguousarray(vector)

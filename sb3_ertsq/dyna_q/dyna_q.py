@@ -1,68 +1,84 @@
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any
 
 import numba as nb
-import numpy as np
 import torch as th
+from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.dyna_model import ARRAY_NAMES, DynaModel, model_plan, model_update
+from sb3_ertsq.common.component import ModelComponent
+from sb3_ertsq.common.dyna_model import DynaModel, model_plan, model_update
 from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES, advance, epsilon_greedy, real_updates
+from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
+from sb3_ertsq.common.kernels import (
+    STAT_PLANNING_TD,
+    STAT_PLANNING_UPDATES,
+    advance,
+    epsilon_greedy,
+    real_updates,
+    step_fault,
+)
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.tabular import TabularAlgorithm
 from sb3_ertsq.common.validation import check_int
 
-SelfDynaQ = TypeVar("SelfDynaQ", bound="DynaQ")
+
+@structref.register
+class DynaQArraysType(KernelArraysType):
+    pass
+
+
+class DynaQArrays(structref.StructRefProxy):
+    """The arrays of one DynaQ step: the step buffers and the Dyna model's (``model_*``)."""
+
+
+define_kernel_arrays(DynaQArrays, DynaQArraysType, component_fields("model", DynaModel))
 
 
 @nb.njit(cache=True, error_model="numpy")
-def dyna_q_step(
-    q: np.ndarray,
-    rng: np.ndarray,
-    stats: np.ndarray,
-    state: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    next_state: np.ndarray,
-    next_cell: np.ndarray,
-    reset_state: np.ndarray,
-    reset_cell: np.ndarray,
-    rewards: np.ndarray,
-    terminated: np.ndarray,
-    transitions: np.ndarray,
-    model_rewards: np.ndarray,
-    model_actions: np.ndarray,
-    model_states: np.ndarray,
-    planning_steps: int,
-    learning_rate: float,
-    gamma: float,
-    exploration_rate: float,
-) -> None:
+def dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> int:
+    """One real step of Dyna-Q (Algorithm 1) over the arrays ``a``; returns a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
     # Algorithm 1, step 3: eq. 3 on the real transition
-    real_updates(q, cell, actions, rewards, next_cell, terminated, learning_rate, gamma, stats)
-    for k in range(cell.shape[0]):
+    real_updates(a, learning_rate, gamma)
+    for k in range(a.cell.shape[0]):
         # step 4: Model(s_t, a_t) <- (s_{t+1}, r_{t+1}, terminal)
         model_update(
-            transitions,
-            model_rewards,
-            model_actions,
-            model_states,
-            cell[k],
-            actions[k],
-            next_cell[k],
-            rewards[k],
-            terminated[k],
+            a.model_transitions,
+            a.model_rewards,
+            a.model_actions,
+            a.model_states,
+            a.cell[k],
+            a.actions[k],
+            a.next_cell[k],
+            a.rewards[k],
+            a.terminated[k],
         )
         # steps 5-8: N planning updates from observed states and the actions taken there
-        stats[STAT_PLANNING_TD] += model_plan(
-            q, transitions, model_rewards, model_actions, model_states, planning_steps, learning_rate, gamma, rng
+        td_sum = model_plan(
+            a.q,
+            a.model_transitions,
+            a.model_rewards,
+            a.model_actions,
+            a.model_states,
+            planning_steps,
+            learning_rate,
+            gamma,
+            a.rng,
         )
-        stats[STAT_PLANNING_UPDATES] += planning_steps
-    advance(state, cell, reset_state, reset_cell)
-    epsilon_greedy(q, cell, exploration_rate, rng, actions)
+        if not math.isfinite(td_sum):
+            return NON_FINITE_PLANNING_UPDATE
+        a.stats[STAT_PLANNING_TD] += td_sum
+        a.stats[STAT_PLANNING_UPDATES] += planning_steps
+    advance(a)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
 
 
 class DynaQ(TabularAlgorithm):
@@ -90,6 +106,8 @@ class DynaQ(TabularAlgorithm):
     :param device: kept for SB3 compatibility; tables live on the CPU
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
+
+    kernel_arrays = DynaQArrays
 
     def __init__(
         self,
@@ -129,29 +147,13 @@ class DynaQ(TabularAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _setup_learner_state(self) -> None:
-        model = DynaModel(self.grid.n_cells, self.n_actions)
-        for name, array in zip(ARRAY_NAMES, model.arrays(), strict=True):
-            self.learner_state.add(f"model_{name}", array)
+    def _make_components(self) -> dict[str, ModelComponent]:
+        return {"model": DynaModel(self.grid.n_cells, self.n_actions)}
 
     @property
     def dyna_model(self) -> DynaModel:
-        """The model, for introspection (its arrays are live views of this algorithm's buffers)."""
-        return DynaModel.from_arrays(*(self._array(f"model_{name}") for name in ARRAY_NAMES))
+        """The Dyna model, a view of this algorithm's live buffers (for introspection)."""
+        return self._component("model", DynaModel)
 
-    def _learner_state_problems(self) -> list[str]:
-        try:
-            self.dyna_model.validate()
-        except (ValueError, TypeError) as error:
-            return [f"the Dyna model is inconsistent: {error}"]
-        return []
-
-    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        model_arrays = tuple(self._array(f"model_{name}") for name in ARRAY_NAMES)
-        return dyna_q_step, (
-            *model_arrays,
-            self.planning_steps,
-            self.beta,
-            self.gamma,  # type: ignore[arg-type]
-            self.exploration_rate,
-        )
+    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
+        return dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)

@@ -1,58 +1,76 @@
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any
 
 import numba as nb
-import numpy as np
 import torch as th
+from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.experience_table import ARRAY_NAMES, REPLACEMENT_RULES, ExperienceTable, table_add, table_replay
-from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES, advance, epsilon_greedy, real_updates
+from sb3_ertsq.common.experience_table import REPLACEMENT_RULES, ExperienceTable, table_add, table_replay
+from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
+from sb3_ertsq.common.kernels import (
+    STAT_PLANNING_TD,
+    STAT_PLANNING_UPDATES,
+    advance,
+    epsilon_greedy,
+    real_updates,
+    step_fault,
+)
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.tabular import TabularAlgorithm
 from sb3_ertsq.common.validation import check_choice, check_int
 
-SelfERQLearning = TypeVar("SelfERQLearning", bound="ERQLearning")
+
+@structref.register
+class ERQLearningArraysType(KernelArraysType):
+    pass
+
+
+class ERQLearningArrays(structref.StructRefProxy):
+    """The arrays of one ERQLearning step: the step buffers and the experience table's (``table_*``)."""
+
+
+define_kernel_arrays(ERQLearningArrays, ERQLearningArraysType, component_fields("table", ExperienceTable))
 
 
 @nb.njit(cache=True, error_model="numpy")
-def er_q_learning_step(
-    q: np.ndarray,
-    rng: np.ndarray,
-    stats: np.ndarray,
-    state: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    next_state: np.ndarray,
-    next_cell: np.ndarray,
-    reset_state: np.ndarray,
-    reset_cell: np.ndarray,
-    rewards: np.ndarray,
-    terminated: np.ndarray,
-    transitions: np.ndarray,
-    table_rewards: np.ndarray,
-    heap: np.ndarray,
-    counters: np.ndarray,
-    planning_steps: int,
-    learning_rate: float,
-    gamma: float,
-    exploration_rate: float,
-) -> None:
+def er_q_learning_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> int:
+    """One real step of Q-learning with experience replay over the arrays ``a``; returns a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
     # eq. 3 on the real transition
-    real_updates(q, cell, actions, rewards, next_cell, terminated, learning_rate, gamma, stats)
-    for k in range(cell.shape[0]):
+    real_updates(a, learning_rate, gamma)
+    for k in range(a.cell.shape[0]):
         # store the experience; a full table drops by time or by reward [18]
-        table_add(transitions, table_rewards, heap, counters, cell[k], actions[k], next_cell[k], rewards[k], terminated[k])
-        # N replayed eq. 3 updates from uniformly drawn stored experiences
-        stats[STAT_PLANNING_TD] += table_replay(
-            q, transitions, table_rewards, counters, planning_steps, learning_rate, gamma, rng
+        table_add(
+            a.table_transitions,
+            a.table_rewards,
+            a.table_heap,
+            a.table_counters,
+            a.cell[k],
+            a.actions[k],
+            a.next_cell[k],
+            a.rewards[k],
+            a.terminated[k],
         )
-        stats[STAT_PLANNING_UPDATES] += planning_steps
-    advance(state, cell, reset_state, reset_cell)
-    epsilon_greedy(q, cell, exploration_rate, rng, actions)
+        # N replayed eq. 3 updates from uniformly drawn stored experiences
+        td_sum = table_replay(
+            a.q, a.table_transitions, a.table_rewards, a.table_counters, planning_steps, learning_rate, gamma, a.rng
+        )
+        if not math.isfinite(td_sum):
+            return NON_FINITE_PLANNING_UPDATE
+        a.stats[STAT_PLANNING_TD] += td_sum
+        a.stats[STAT_PLANNING_UPDATES] += planning_steps
+    advance(a)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
 
 
 class ERQLearning(TabularAlgorithm):
@@ -83,6 +101,8 @@ class ERQLearning(TabularAlgorithm):
     :param device: kept for SB3 compatibility; tables live on the CPU
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
+
+    kernel_arrays = ERQLearningArrays
 
     def __init__(
         self,
@@ -126,34 +146,13 @@ class ERQLearning(TabularAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _setup_learner_state(self) -> None:
-        table = ExperienceTable(self.buffer_size, self.replacement)
-        for name, array in zip(ARRAY_NAMES, table.arrays(), strict=True):
-            self.learner_state.add(f"table_{name}", array)
+    def _make_components(self) -> dict[str, ModelComponent]:
+        return {"table": ExperienceTable(self.buffer_size, self.replacement, self.grid.n_cells, self.n_actions)}
 
     @property
     def experience_table(self) -> ExperienceTable:
-        """The experience table, for introspection (its arrays are live views of this algorithm's buffers)."""
-        transitions, rewards, heap, counters = (self._array(f"table_{name}") for name in ARRAY_NAMES)
-        return ExperienceTable.from_arrays(
-            transitions, rewards, heap, counters, n_cells=self.grid.n_cells, n_actions=self.n_actions
-        )
+        """The experience table, a view of this algorithm's live buffers (for introspection)."""
+        return self._component("table", ExperienceTable)
 
-    def _learner_state_problems(self) -> list[str]:
-        try:
-            table = self.experience_table
-        except (ValueError, TypeError) as error:
-            return [f"the experience table is inconsistent: {error}"]
-        if table.replacement != self.replacement:
-            return [f"the experience table uses replacement {table.replacement!r}, the model {self.replacement!r}"]
-        return []
-
-    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        table_arrays = tuple(self._array(f"table_{name}") for name in ARRAY_NAMES)
-        return er_q_learning_step, (
-            *table_arrays,
-            self.planning_steps,
-            self.beta,
-            self.gamma,  # type: ignore[arg-type]
-            self.exploration_rate,
-        )
+    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
+        return er_q_learning_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)

@@ -1,7 +1,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any
 
 import numba as nb
 import torch as th
@@ -9,13 +9,12 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.action_selection import select_action_row
 from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking
+from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
-from sb3_ertsq.common.tree_model import PLAN_COUNT, PLAN_COUNT_A
+from sb3_ertsq.common.tree_layout import PLAN_COUNT, PLAN_COUNT_A
 from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, draw_recorded_state, learn_model, simulated_update
 from sb3_ertsq.common.validation import check_real
-
-SelfERTSQ = TypeVar("SelfERTSQ", bound="ERTSQ")
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -27,12 +26,13 @@ def erts_q_step(
     exploration_rate: float,
     exploration_weight: float,
     unvisited_count: float,
-) -> None:
-    """One real step of ERTS-Q over the arrays ``a`` (a :class:`PlanningArrays`)."""
+) -> int:
+    """One real step of ERTS-Q over the arrays ``a`` (a :class:`TreePlanningArrays`); returns a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
     # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
-    real_updates_tracking(
-        a.q, a.cell, a.actions, a.rewards, a.next_cell, a.terminated, learning_rate, gamma, a.stats, a.delta_q
-    )
+    real_updates_tracking(a, learning_rate, gamma)
     # steps 4 and 7: i_t into I_R, the transition into the tree model
     learn_model(a)
     # step 8: Algorithm 4, T planning updates per real step
@@ -42,18 +42,20 @@ def erts_q_step(
         # step 3: the action selection function, eq. 13
         action = select_action_row(
             a.delta_q[s],
-            a.node_int,
+            a.tree_node_int,
             leaf,
             PLAN_COUNT_A,
-            a.node_int[leaf, PLAN_COUNT],
+            a.tree_node_int[leaf, PLAN_COUNT],
             exploration_weight,
             unvisited_count,
             a.rng,
         )
         # steps 4-6
-        simulated_update(a, row, leaf, s, action, learning_rate, gamma)
-    advance(a.state, a.cell, a.reset_state, a.reset_cell)
+        if not simulated_update(a, row, leaf, s, action, learning_rate, gamma):
+            return NON_FINITE_PLANNING_UPDATE
+    advance(a)
     epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
 
 
 class ERTSQ(TreeModelAlgorithm):
@@ -149,7 +151,7 @@ class ERTSQ(TreeModelAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
+    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
         return erts_q_step, (
             self.planning_steps,
             self.beta,

@@ -1,44 +1,45 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any
 
 import numba as nb
-import numpy as np
 import torch as th
+from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates
+from sb3_ertsq.common.faults import OK
+from sb3_ertsq.common.kernel_arrays import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.tabular import TabularAlgorithm
 
-SelfQLearning = TypeVar("SelfQLearning", bound="QLearning")
+
+@structref.register
+class QLearningArraysType(KernelArraysType):
+    pass
+
+
+class QLearningArrays(structref.StructRefProxy):
+    """The arrays of one QLearning step: the common step buffers only (``STEP_FIELDS``)."""
+
+
+define_kernel_arrays(QLearningArrays, QLearningArraysType, ())
 
 
 @nb.njit(cache=True, error_model="numpy")
-def q_learning_step(
-    q: np.ndarray,
-    rng: np.ndarray,
-    stats: np.ndarray,
-    state: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
-    next_state: np.ndarray,
-    next_cell: np.ndarray,
-    reset_state: np.ndarray,
-    reset_cell: np.ndarray,
-    rewards: np.ndarray,
-    terminated: np.ndarray,
-    learning_rate: float,
-    gamma: float,
-    exploration_rate: float,
-) -> None:
+def q_learning_step(a: Any, learning_rate: float, gamma: float, exploration_rate: float) -> int:
+    """One real step of Q-learning over the arrays ``a`` (:class:`QLearningArrays`); returns a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
     # eq. 3 on the real transition (Algorithm 2, step 6)
-    real_updates(q, cell, actions, rewards, next_cell, terminated, learning_rate, gamma, stats)
-    advance(state, cell, reset_state, reset_cell)
+    real_updates(a, learning_rate, gamma)
+    advance(a)
     # Algorithm 2, step 2: the next action
-    epsilon_greedy(q, cell, exploration_rate, rng, actions)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
 
 
 class QLearning(TabularAlgorithm):
@@ -64,6 +65,8 @@ class QLearning(TabularAlgorithm):
     :param device: kept for SB3 compatibility; tables live on the CPU
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
+
+    kernel_arrays = QLearningArrays
 
     def __init__(
         self,
@@ -101,5 +104,5 @@ class QLearning(TabularAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
-        return q_learning_step, (self.beta, self.gamma, self.exploration_rate)  # type: ignore[arg-type]
+    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
+        return q_learning_step, (self.beta, self.gamma, self.exploration_rate)

@@ -1,24 +1,24 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
 import numba as nb
 
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking
+from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking, step_fault
 from sb3_ertsq.common.rng import randint
 from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, draw_recorded_state, learn_model, simulated_update
 
-SelfTreeDynaQ = TypeVar("SelfTreeDynaQ", bound="TreeDynaQ")
-
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> None:
-    """One real step of tree-based Dyna-Q over the arrays ``a`` (a :class:`PlanningArrays`)."""
+def tree_dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> int:
+    """One real step of tree-based Dyna-Q over the arrays ``a`` (a :class:`TreePlanningArrays`); a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
     # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ
-    real_updates_tracking(
-        a.q, a.cell, a.actions, a.rewards, a.next_cell, a.terminated, learning_rate, gamma, a.stats, a.delta_q
-    )
+    real_updates_tracking(a, learning_rate, gamma)
     # steps 4 and 7: i_t into I_R, the transition into the tree model
     learn_model(a)
     # step 8: T planning updates per real step
@@ -28,9 +28,11 @@ def tree_dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: f
         # step 3 of ref. [27]: a uniformly random action
         action = randint(a.rng, a.q.shape[1])
         # steps 4-6
-        simulated_update(a, row, leaf, s, action, learning_rate, gamma)
-    advance(a.state, a.cell, a.reset_state, a.reset_cell)
+        if not simulated_update(a, row, leaf, s, action, learning_rate, gamma):
+            return NON_FINITE_PLANNING_UPDATE
+    advance(a)
     epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
 
 
 class TreeDynaQ(TreeModelAlgorithm):
@@ -43,5 +45,5 @@ class TreeDynaQ(TreeModelAlgorithm):
     The parameters are those of :class:`sb3_ertsq.common.tree_planning.TreeModelAlgorithm`.
     """
 
-    def _step_kernel(self) -> tuple[Callable[..., None], tuple[Any, ...]]:
+    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
         return tree_dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)

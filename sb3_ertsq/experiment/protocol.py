@@ -8,13 +8,15 @@ bootstrap confidence interval over rounds.
 
 from __future__ import annotations
 
+import multiprocessing
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-import sb3_ertsq
+from sb3_ertsq.experiment.registry import algorithm_class
 
 
 class EpisodeRecorder(BaseCallback):
@@ -51,13 +53,12 @@ class RoundResult:
 def run_round(
     algo: str, env_id: str, hyperparams: dict[str, Any], n_episodes: int, seed: int, max_episode_steps: int
 ) -> RoundResult:
-    """Learn one round of ``n_episodes`` episodes with a fresh model seeded ``seed``."""
-    cls = getattr(sb3_ertsq, algo)
-    model = cls(env_id, seed=seed, **hyperparams)
+    """Learn one round of ``n_episodes`` episodes with a fresh ``algo`` (an ``--algo`` key) model seeded ``seed``."""
+    model = algorithm_class(algo)(env_id, seed=seed, **hyperparams)
     recorder = EpisodeRecorder(max_episodes=n_episodes)
     model.learn(n_episodes * max_episode_steps, callback=recorder, log_interval=None)
     extra: dict[str, float] = {}
-    tree = getattr(model, "tree_model", None)
+    tree: Any = getattr(model, "tree_model", None)
     if tree is not None:
         extra["n_leaves"] = float(tree.n_leaves)
         extra["depth"] = float(tree.depth)
@@ -103,3 +104,37 @@ def mean_curve_with_ci(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return mean, np.zeros_like(mean)
     half = 1.96 * lengths.std(axis=0, ddof=1) / np.sqrt(lengths.shape[0])
     return mean, half
+
+
+# One round: (algo key, env id, settings, episodes, seed, max episode steps).
+RoundJob = tuple[str, str, dict[str, Any], int, int, int]
+_T = TypeVar("_T")
+_R = TypeVar("_R")
+
+
+def run_round_job(job: RoundJob) -> RoundResult:
+    """Run one round described by ``job`` (a module-level function, so a process pool can pickle it)."""
+    return run_round(*job)
+
+
+def parallel_map(
+    function: Callable[[_T], _R], jobs: Sequence[_T], workers: int, on_result: Callable[[int, _R], None] | None = None
+) -> list[_R]:
+    """``[function(job) for job in jobs]`` in ``workers`` forkserver processes (in this process if workers <= 1).
+
+    Jobs are handed out one at a time, so long and short jobs balance; results come back in job order, and
+    ``on_result(index, result)`` is called as each one arrives (for progress reports).
+    """
+    if workers <= 1:
+        return _collect(map(function, jobs), on_result)
+    with multiprocessing.get_context("forkserver").Pool(workers) as pool:
+        return _collect(pool.imap(function, jobs, chunksize=1), on_result)
+
+
+def _collect(stream: Iterable[_R], on_result: Callable[[int, _R], None] | None) -> list[_R]:
+    results: list[_R] = []
+    for index, result in enumerate(stream):
+        results.append(result)
+        if on_result is not None:
+            on_result(index, result)
+    return results

@@ -1,0 +1,31 @@
+"""Why a compiled learning step refused a transition: the status codes the step kernels return.
+
+A step kernel checks the real transition before it touches any array (a non-finite reward or observation, or an
+eq. 3 update that would leave Q non-finite) and returns the code instead of learning from it; an update of the
+planning or replay phase that would leave Q non-finite is not applied either. ``learn()`` turns a non-zero code
+into :class:`NonFiniteValueError`.
+"""
+
+from __future__ import annotations
+
+OK = 0
+NON_FINITE_REWARD = 1
+NON_FINITE_OBSERVATION = 2
+NON_FINITE_UPDATE = 3
+NON_FINITE_PLANNING_UPDATE = 4
+
+DESCRIPTIONS = {
+    NON_FINITE_REWARD: "a non-finite reward",
+    NON_FINITE_OBSERVATION: "a non-finite observation",
+    NON_FINITE_UPDATE: "a reward whose eq. 3 update would make Q non-finite",
+    NON_FINITE_PLANNING_UPDATE: "a planning or replay update that would make Q non-finite",
+}
+
+
+class NonFiniteValueError(ValueError):
+    """An env gave a non-finite reward or observation, or an update would have made the Q-table non-finite.
+
+    Raised by ``learn()`` at the step where it happened, before that step changed the model (a planning update
+    that would overflow is refused alone: the step's real transition is then already learnt). The model stays
+    finite, consistent and savable.
+    """

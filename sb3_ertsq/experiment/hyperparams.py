@@ -1,0 +1,124 @@
+"""Hyperparameter files in rl-zoo3's format, and ``key=value`` overrides of them.
+
+``scripts/hyperparams/<algo>.yml`` maps env ids to the constructor keyword arguments of the algorithm, plus the
+keys rl-zoo3 adds (:data:`EXTRA_KEYS`: ``n_timesteps``, ``n_envs``, ``env_kwargs``). The files hold the paper's
+settings (Tables I and III) for the built-in envs.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
+
+# Keys an rl-zoo3-style entry may hold besides constructor kwargs.
+EXTRA_KEYS = ("n_timesteps", "n_envs", "env_kwargs")
+# Constructor arguments that a run sets itself (or that are not hyperparameters).
+RESERVED = frozenset({"self", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
+HYPERPARAMS_ENV_VAR = "SB3_ERTSQ_HYPERPARAMS"
+
+
+def hyperparams_dirs() -> list[Path]:
+    """Where the per-algorithm YAML files are looked for, in order.
+
+    ``$SB3_ERTSQ_HYPERPARAMS``; the repository's ``scripts/hyperparams`` (a checkout or an editable install);
+    ``sb3_ertsq/hyperparams`` inside the installed package (a wheel packages them there).
+    """
+    found: list[Path] = []
+    if os.environ.get(HYPERPARAMS_ENV_VAR):
+        found.append(Path(os.environ[HYPERPARAMS_ENV_VAR]))
+    package = Path(__file__).resolve().parents[1]
+    found.extend([package.parent / "scripts" / "hyperparams", package / "hyperparams"])
+    return found
+
+
+def default_hyperparams_file(algo: str) -> Path | None:
+    """The ``<algo>.yml`` of the first folder of :func:`hyperparams_dirs` that has one."""
+    for folder in hyperparams_dirs():
+        candidate = folder / f"{algo}.yml"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def allowed_hyperparameters(cls: type) -> list[str]:
+    """The keys a hyperparameter entry may hold for ``cls``: its constructor's kwargs plus :data:`EXTRA_KEYS`."""
+    names = [name for name in inspect.signature(cls).parameters if name not in RESERVED]
+    return [*names, *EXTRA_KEYS]
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["key=value", ...]`` as a dict, each value read as YAML (numbers, lists, booleans, null, strings)."""
+    overrides: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ExperimentError(f"-p expects key=value, got {item!r}")
+        try:
+            overrides[key] = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError as error:
+            raise ExperimentError(f"-p {key}: cannot read {text!r} as a YAML value: {error}") from error
+    return overrides
+
+
+def load_hyperparams(path: Path | None, env_id: str) -> tuple[dict[str, Any], str | None]:
+    """The YAML entry of ``env_id`` in ``path`` and a notice when there is none (the library defaults apply).
+
+    :param path: an rl-zoo3-style file (a mapping of env ids to mappings), or None
+    :param env_id: the env id
+    :return: (the entry, a notice or None)
+    """
+    if path is None:
+        return {}, "no hyperparameter file found; using the library defaults"
+    try:
+        content = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ExperimentError(f"cannot read the hyperparameter file {path}: {error}") from error
+    except yaml.YAMLError as error:
+        raise ExperimentError(f"{path} is not valid YAML: {error}") from error
+    if content is None:
+        content = {}
+    if not isinstance(content, dict):
+        raise ExperimentError(f"{path} must map env ids to hyperparameters, got {type(content).__name__}")
+    if env_id not in content:
+        known = ", ".join(map(str, content)) or "none"
+        return {}, f"{path} has no entry for {env_id} (it has: {known}); using the library defaults"
+    entry = content[env_id] or {}
+    if not isinstance(entry, dict):
+        raise ExperimentError(f"{path}: the entry of {env_id} must be a mapping, got {entry!r}")
+    return dict(entry), None
+
+
+def resolve_hyperparams(cls: type, entry: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """``entry`` updated by ``overrides``; a key that ``cls`` does not take raises, naming it and the allowed ones."""
+    merged = {**entry, **overrides}
+    allowed = allowed_hyperparameters(cls)
+    unknown = [key for key in merged if key not in allowed]
+    if unknown:
+        raise ExperimentError(
+            f"unknown hyperparameter{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} for "
+            f"{cls.__name__}; allowed: {', '.join(allowed)}"
+        )
+    return merged
+
+
+def paper_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The constructor kwargs of ``<algo>.yml`` for ``env_id`` (the paper's settings), updated by ``overrides``.
+
+    The rl-zoo3 keys (``n_timesteps``, ...) are left out: the result goes straight to the constructor.
+    """
+    path = default_hyperparams_file(algo)
+    entry, notice = load_hyperparams(path, env_id)
+    if notice is not None:
+        raise ExperimentError(notice)
+    settings = resolve_hyperparams(algorithm_class(algo), entry, overrides or {})
+    for key in EXTRA_KEYS:
+        settings.pop(key, None)
+    return settings

@@ -1,0 +1,69 @@
+"""Where a run ran: the code's commit, the machine and the versions, recorded beside every result."""
+
+from __future__ import annotations
+
+import os
+import platform
+import re
+import subprocess
+import time
+from importlib import metadata
+from pathlib import Path
+
+# Packages whose versions a run's record carries.
+VERSIONED = ("sb3-ertsq", "stable-baselines3", "gymnasium", "numba", "numpy", "torch", "tensorboard")
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+
+def git_commit(root: Path = REPOSITORY) -> str:
+    """The short commit of the checkout at ``root``, marked when tracked files have uncommitted changes."""
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return f"{head} + uncommitted changes" if dirty else head
+
+
+def cpu_name() -> str:
+    """The CPU's model name (from /proc/cpuinfo where there is one)."""
+    try:
+        names = re.findall(r"^model name\s*:\s*(.+)$", Path("/proc/cpuinfo").read_text(), flags=re.M)
+    except OSError:
+        names = []
+    return names[0].strip() if names else (platform.processor() or "unknown")
+
+
+def versions() -> dict[str, str]:
+    """The versions of Python and of the packages a run depends on."""
+    from sb3_ertsq.version import __version__
+
+    found = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = "not installed"
+    found["sb3-ertsq"] = __version__
+    return found
+
+
+def machine() -> dict[str, str | int | None]:
+    """The machine and the code a run ran on: CPU, cores, OS, the commit and the date."""
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {
+        "cpu": cpu_name(),
+        "logical_cores": os.cpu_count(),
+        "usable_cores": usable,
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "commit": git_commit(),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+    }
