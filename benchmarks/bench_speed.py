@@ -217,7 +217,7 @@ def step_transitions_case(env_id: str, steps: int) -> Case:
     def run(n_steps: int) -> tuple[Timing, dict[str, float]]:
         venv = NATIVE_VEC_ENVS[env_id](n_envs=1, seed=SEED)
         venv.reset()
-        elapsed = timed_loop(venv.step_transitions, action_pool(int(venv.action_space.n), (1,)), n_steps)  # type: ignore[attr-defined]
+        elapsed = timed_loop(venv.step_transitions, action_pool(int(venv.action_space.n), (1,)), n_steps)
         venv.close()
         return elapsed, {}
 
@@ -232,7 +232,7 @@ def vec_step_case(env_id: str, steps: int) -> Case:
     def run(n_steps: int) -> tuple[Timing, dict[str, float]]:
         venv = NATIVE_VEC_ENVS[env_id](n_envs=1, seed=SEED)
         venv.reset()
-        elapsed = timed_loop(venv.step, action_pool(int(venv.action_space.n), (1,)), n_steps)  # type: ignore[attr-defined]
+        elapsed = timed_loop(venv.step, action_pool(int(venv.action_space.n), (1,)), n_steps)
         venv.close()
         return elapsed, {}
 

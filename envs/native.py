@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, DiscretizeObservation, UniformGrid, discretized_space
 from sb3_ertsq.common.rng import RNG_STATE_SIZE, seed_state
 from sb3_ertsq.common.transitions import TransitionSource
+from sb3_ertsq.common.validation import check_int, check_seed
 from sb3_ertsq.envs import maze, mountain_car
 from sb3_ertsq.envs.actions import check_actions
 from sb3_ertsq.envs.dynamics import INTS_HEADER, MAZE, MOUNTAIN_CAR, vec_reset, vec_step, workspace_sizes, workspace_views
@@ -82,12 +83,11 @@ class NativeVecEnv(VecEnv, TransitionSource):
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
     ) -> None:
-        n_envs = _positive_int("n_envs", n_envs)
-        self._max_steps = _positive_int(
-            "max_episode_steps", self.default_max_episode_steps if max_episode_steps is None else max_episode_steps
+        n_envs = check_int("n_envs", n_envs, 1)
+        self._max_steps = check_int(
+            "max_episode_steps", self.default_max_episode_steps if max_episode_steps is None else max_episode_steps, 1
         )
-        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool)):
-            raise TypeError(f"seed must be an int or None, got {seed!r}")
+        seed = check_seed(seed)
         self._envs = [self.env_class(render_mode=render_mode) for _ in range(n_envs)]
         spec = gym.registry.get(self.env_id)
         for env in self._envs:
@@ -323,11 +323,3 @@ NATIVE_VEC_ENVS: dict[str, type[NativeVecEnv]] = {
     MountainCarVecEnv.env_id: MountainCarVecEnv,
     MazeVecEnv.env_id: MazeVecEnv,
 }
-
-
-def _positive_int(name: str, value: Any) -> int:
-    if not isinstance(value, (int, np.integer)) or isinstance(value, bool):
-        raise TypeError(f"{name} must be an int, got {value!r}")
-    if value < 1:
-        raise ValueError(f"{name} must be >= 1, got {value}")
-    return int(value)

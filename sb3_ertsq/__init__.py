@@ -32,7 +32,7 @@ register_envs()
 def _preload_in_forkserver() -> None:
     # Workers forked from the forkserver inherit its imports; without this, gym.make("MazeEnv-v0") raises
     # NameNotFound there (the registry lives in this package, which the workers never import).
-    forkserver = multiprocessing.forkserver._forkserver  # type: ignore[attr-defined]
+    forkserver = multiprocessing.forkserver._forkserver
     preload = list(getattr(forkserver, "_preload_modules", ["__main__"]))
     if __name__ not in preload:
         multiprocessing.set_forkserver_preload([*preload, __name__])

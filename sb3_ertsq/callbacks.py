@@ -28,7 +28,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ProgressBarCallback
 from stable_baselines3.common.logger import HParam, Image, TensorBoardOutputFormat
 
-from sb3_ertsq.common.validation import check_int
+from sb3_ertsq.common.validation import check_int, check_real
 from sb3_ertsq.plotting import PartitionRenderer
 
 if TYPE_CHECKING:
@@ -242,7 +242,7 @@ def _hparam_value(value: Any) -> bool | str | float | int:
     if isinstance(value, (bool, str, int, float)):
         return value
     if isinstance(value, np.generic):
-        return value.item()  # type: ignore[no-any-return]
+        return value.item()
     if isinstance(value, np.ndarray):
         return str(value.tolist())
     return str(value)
@@ -331,9 +331,7 @@ class EpisodesToThresholdCallback(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose=verbose)
-        if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.number)) or not math.isfinite(threshold):
-            raise ValueError(f"threshold must be a finite number, got {threshold!r}")
-        self.threshold = float(threshold)
+        self.threshold = check_real("threshold", threshold, -math.inf, math.inf, low_open=True, high_open=True)
         self.window = check_int("window", window, 1)
         self.stop_on_threshold = bool(stop_on_threshold)
         self.key = key
@@ -402,7 +400,10 @@ class PeriodicProgressBarCallback(ProgressBarCallback):
         self._shown = 0
 
     def _on_training_start(self) -> None:
-        super()._on_training_start()
+        with warnings.catch_warnings():
+            # tqdm flags its rich front end, which SB3's bar uses, as experimental on every bar it draws
+            warnings.filterwarnings("ignore", message="rich is experimental")
+            super()._on_training_start()
         self._shown = self.model.num_timesteps
 
     def on_step(self) -> bool:

@@ -101,7 +101,7 @@ def _field_type(hint: Any) -> type:
     """The scalar type of a field's type hint such as ``int | None``."""
     if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
         hint = next(arg for arg in typing.get_args(hint) if arg is not type(None))
-    return typing.get_origin(hint) or hint  # type: ignore[no-any-return]
+    return typing.get_origin(hint) or hint
 
 
 def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:

@@ -7,18 +7,15 @@ import math
 import numpy as np
 import pytest
 
-from sb3_ertsq.common.action_selection import (
-    action_score,
-    check_action_selection,
-    random_action,
-    select_action,
-    select_action_row,
-)
-from sb3_ertsq.common.rng import seed_state
+from sb3_ertsq.common.action_selection import action_score, select_action
+from sb3_ertsq.common.rng import randint, seed_state
 
 
-def pick(delta_q, counts, leaf_count, lam=0.3, nu=0.5, seed=0):
-    return select_action(np.asarray(delta_q, dtype=np.float64), np.asarray(counts), leaf_count, lam, nu, seed_state(seed))
+def pick(delta_q, counts, leaf_count, lam=0.3, nu=0.5, seed=0, rng=None):
+    """select_action with C_Node(i, ·) = ``counts`` as the only row of a count table."""
+    table = np.asarray(counts).reshape(1, -1)
+    rng = seed_state(seed) if rng is None else rng
+    return select_action(np.asarray(delta_q, dtype=np.float64), table, 0, 0, leaf_count, lam, nu, rng)
 
 
 def test_large_delta_q_wins_early():
@@ -69,14 +66,15 @@ def test_ties_are_broken_uniformly():
     rng = seed_state(7)
     delta_q = np.array([0.5, 0.1, 0.5, 0.5])
     counts = np.zeros(4, dtype=np.int64)
-    draws = np.array([select_action(delta_q, counts, 0, 0.3, 0.5, rng) for _ in range(6000)])
+    draws = np.array([pick(delta_q, counts, 0, rng=rng) for _ in range(6000)])
     frequencies = np.bincount(draws, minlength=4) / draws.size
     assert frequencies[1] == 0.0
     assert np.allclose(frequencies[[0, 2, 3]], 1 / 3, atol=0.03)
 
 
-def test_row_variant_matches():
-    """select_action_row reads C_Node(i,a) in place and makes exactly the same choices and draws."""
+def test_counts_read_in_place():
+    """C_Node(i,a) read at a row and column offset of a larger table (the tree's node_int) gives the same choices and
+    draws as the counts alone."""
     rng_a, rng_b = seed_state(3), seed_state(3)
     table = np.zeros((4, 9), dtype=np.int64)
     gen = np.random.default_rng(0)
@@ -84,29 +82,18 @@ def test_row_variant_matches():
         delta_q = gen.integers(0, 3, size=3).astype(np.float64) / 2
         table[2, 6:9] = gen.integers(0, 3, size=3)
         total = int(table[2, 6:9].sum())
-        expected = select_action(delta_q, table[2, 6:9].copy(), total, 0.4, 0.5, rng_a)
-        assert select_action_row(delta_q, table, 2, 6, total, 0.4, 0.5, rng_b) == expected
+        expected = pick(delta_q, table[2, 6:9].copy(), total, 0.4, 0.5, rng=rng_a)
+        assert select_action(delta_q, table, 2, 6, total, 0.4, 0.5, rng_b) == expected
     assert np.array_equal(rng_a, rng_b)
 
 
-def test_random_action_is_uniform():
-    """random_action covers every action about equally often."""
+def test_random_planning_action_is_uniform():
+    """Tree-based Dyna-Q's planning action (randint over the actions) covers every action about equally often."""
     rng = seed_state(1)
-    draws = np.array([random_action(4, rng) for _ in range(8000)])
+    draws = np.array([randint(rng, 4) for _ in range(8000)])
     assert np.allclose(np.bincount(draws, minlength=4) / draws.size, 0.25, atol=0.02)
 
 
 def test_nan_delta_q_falls_back_to_random():
     """All-NaN scores give a random valid action rather than -1."""
     assert 0 <= pick([np.nan, np.nan], [0, 0], 0) < 2
-
-
-def test_check_action_selection():
-    """λ must lie in [0, 1] and ν in [0, 1); errors name the value."""
-    assert check_action_selection(0.9, 0.0) == (0.9, 0.0)
-    with pytest.raises(ValueError, match=r"1\.5"):
-        check_action_selection(1.5, 0.1)
-    with pytest.raises(ValueError, match="nu"):
-        check_action_selection(0.3, 1.0)
-    with pytest.raises(TypeError, match="lam"):
-        check_action_selection("0.3", 0.1)  # type: ignore[arg-type]

@@ -117,10 +117,13 @@ def test_callback_every_step(algo, n_envs):
     assert counter.seen == [n_envs * (k + 1) for k in range(30)]
 
 
+# SB3's EvalCallback warns whenever the eval env's class differs from the training env's: here a plain gymnasium env
+# evaluates a model that trains in the native VecEnv, on purpose.
+@pytest.mark.filterwarnings("ignore:Training and eval env are not of the same type")
 def test_sb3_callbacks(algo, tmp_path):
     """EvalCallback, CheckpointCallback, StopTrainingOnMaxEpisodes, CallbackList and plain lists all work."""
     model = algo("MountainCarEnv-v0", seed=0)
-    eval_env = gym.make("MountainCarEnv-v0", max_episode_steps=50)
+    eval_env = Monitor(gym.make("MountainCarEnv-v0", max_episode_steps=50))
     stop_on_reward = StopTrainingOnRewardThreshold(reward_threshold=-1e9)  # any evaluation stops training
     evaluation = EvalCallback(
         eval_env, eval_freq=500, n_eval_episodes=1, callback_on_new_best=stop_on_reward, log_path=str(tmp_path / "eval")

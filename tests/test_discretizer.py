@@ -82,7 +82,7 @@ def test_numbering_matches_gymnasium(case):
 
 def test_bad_grids_are_refused():
     """Infinite bounds name the dimension; non-Box spaces raise TypeError; bad bins raise clear errors."""
-    infinite = gym.spaces.Box(np.array([0.0, -np.inf]), np.array([1.0, np.inf]))
+    infinite = gym.spaces.Box(np.array([0.0, -np.inf]), np.array([1.0, np.inf]), dtype=np.float64)
     with pytest.raises(ValueError, match="dimension 1 has infinite bounds"):
         grid_for_space(infinite, 4)
     assert grid_for_space(infinite, 4, bounds=([0.0, -5.0], [1.0, 5.0])).n_cells == 16

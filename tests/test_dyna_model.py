@@ -64,7 +64,7 @@ def test_planning_draws_all_and_only_observed_pairs() -> None:
     """model_sample returns only observed (s, a) pairs and, over enough draws, every one of them."""
     model = _lopsided_model()
     rng = seed_state(1)
-    drawn = {model.sample(rng) for _ in range(2000)}
+    drawn = {model_sample(model.actions, model.states, rng) for _ in range(2000)}
     assert drawn == {(0, 0), (0, 1), (0, 2), (0, 3), (2, 1)}
 
 
@@ -75,7 +75,7 @@ def test_planning_draw_is_uniform_over_states_then_actions() -> None:
     n = 40_000
     counts: dict[tuple[int, int], int] = {}
     for _ in range(n):
-        pair = model.sample(rng)
+        pair = model_sample(model.actions, model.states, rng)
         counts[pair] = counts.get(pair, 0) + 1
     # uniform over states then actions: 1/2 for (2, 1), 1/8 for each (0, a); binomial sd below 0.0025
     assert abs(counts[(2, 1)] / n - 0.5) < 0.01
@@ -89,8 +89,8 @@ def test_empty_model_plans_nothing() -> None:
     rng = seed_state(0)
     before = rng.copy()
     q = np.ones((3, 2))
-    assert model.sample(rng) == (-1, -1)
-    assert model.plan(q, 10, 0.5, 0.9, rng) == 0.0
+    assert model_sample(model.actions, model.states, rng) == (-1, -1)
+    assert model_plan(q, *model.arrays().values(), 10, 0.5, 0.9, rng) == 0.0
     assert np.array_equal(rng, before) and np.all(q == 1.0)
 
 
@@ -101,10 +101,10 @@ def test_plan_is_sample_then_eq3_backup() -> None:
     rng = seed_state(9)
     q = np.random.default_rng(1).normal(size=(4, 4))
     q_reference, rng_reference = q.copy(), rng.copy()
-    total = model.plan(q, 30, 0.4, 0.7, rng)
+    total = model_plan(q, *model.arrays().values(), 30, 0.4, 0.7, rng)
     expected_total = 0.0
     for _ in range(30):
-        s, a = model.sample(rng_reference)
+        s, a = model_sample(model.actions, model.states, rng_reference)
         s_next, r, terminal = model.predict(s, a)
         # eq. 3 by hand
         td_error = r + (0.0 if terminal else 0.7 * q_reference[s_next].max()) - q_reference[s, a]
@@ -141,13 +141,13 @@ def test_planning_converges_to_discounted_chain_values(gamma: float) -> None:
     if gamma == 0.5:
         assert np.array_equal(expected[:k], 0.5 ** np.arange(k - 1, -1, -1))
     for _ in range(10_000):
-        model.plan(q, 1, 1.0, gamma, rng)
+        model_plan(q, *model.arrays().values(), 1, 1.0, gamma, rng)
         # each update copies r + gamma Q(s+1) exactly: a value is 0 until its successor is right, then right for good
         assert np.all((q[:, 0] == 0.0) | (q[:, 0] == expected))
         if np.array_equal(q[:, 0], expected):
             break
     assert np.array_equal(q[:, 0], expected)
-    assert model.plan(q, 50, 1.0, gamma, rng) == 0.0
+    assert model_plan(q, *model.arrays().values(), 50, 1.0, gamma, rng) == 0.0
 
 
 @pytest.mark.parametrize("n_sweeps", [0, 1, 3, 7])

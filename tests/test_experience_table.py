@@ -83,7 +83,7 @@ def test_sampling_draws_all_and_only_stored(replacement: str) -> None:
     table = ExperienceTable(10, replacement)
     fill(table, [(k, 0, k, float(k), False) for k in range(7)])
     rng = seed_state(3)
-    draws = np.array([table.sample(rng) for _ in range(7000)])
+    draws = np.array([table_sample(table.counters, rng) for _ in range(7000)])
     counts = np.bincount(draws, minlength=10)
     assert counts[7:].sum() == 0
     assert np.all(np.abs(counts[:7] - 1000) < 150)
@@ -95,8 +95,8 @@ def test_sampling_an_empty_table_draws_nothing() -> None:
     rng = seed_state(0)
     before = rng.copy()
     q = np.ones((3, 2))
-    assert table.sample(rng) == -1
-    assert table.replay(q, 5, 0.5, 0.9, rng) == 0.0
+    assert table_sample(table.counters, rng) == -1
+    assert table_replay(q, table.transitions, table.rewards, table.counters, 5, 0.5, 0.9, rng) == 0.0
     assert np.array_equal(rng, before) and np.all(q == 1.0)
 
 
@@ -108,10 +108,10 @@ def test_replay_is_eq3_on_uniform_draws() -> None:
     q_reference = np.random.default_rng(0).normal(size=(3, 2))
     q = q_reference.copy()
     rng_reference = rng.copy()
-    total = table.replay(q, 25, 0.3, 0.8, rng)
+    total = table_replay(q, table.transitions, table.rewards, table.counters, 25, 0.3, 0.8, rng)
     expected_total = 0.0
     for _ in range(25):
-        s, a, s_next, r, terminal = table.experience(table.sample(rng_reference))
+        s, a, s_next, r, terminal = table.experience(table_sample(table.counters, rng_reference))
         # eq. 3 by hand
         target = r + (0.0 if terminal else 0.8 * q_reference[s_next].max())
         td_error = target - q_reference[s, a]
@@ -128,7 +128,7 @@ def test_replay_terminal_drops_bootstrap() -> None:
         table = ExperienceTable(2, "time")
         table.add(0, 0, 1, 1.0, terminal)
         q = np.array([[0.0, 0.0], [4.0, 2.0]])
-        assert table.replay(q, 1, 0.5, 0.5, seed_state(0)) == expected_td
+        assert table_replay(q, table.transitions, table.rewards, table.counters, 1, 0.5, 0.5, seed_state(0)) == expected_td
         assert q[0, 0] == expected_q
 
 

@@ -153,7 +153,7 @@ def test_arguments_are_validated():
     with pytest.raises(TypeError, match="n_dims"):
         StateMemory(2.0, 5)  # type: ignore[arg-type]
     memory = StateMemory(2, 5)
-    with pytest.raises(ValueError, match="2 entries"):
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
         memory.record([1.0], seed_state(0))
     with pytest.raises(ValueError, match="finite"):
         memory.record([1.0, np.inf], seed_state(0))

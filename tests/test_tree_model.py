@@ -434,8 +434,8 @@ def test_children_inherit_samples_of_all_actions_and_planning_counts():
     for x in (0.1, 0.3, 0.6, 0.9):
         model.insert([x], 1, [x + 0.5], 1.0, False)
     for _ in range(3):
-        model.count_planning(0, 1)
-    model.count_planning(0, 0)
+        tree_count_planning(model.node_int, 0, 1)
+    tree_count_planning(model.node_int, 0, 0)
     before = model.n_samples
     assert feed_hand_1d(model, [0.2, 0.3, 0.7, 0.8], [0.0, 0.0, 1.0, 1.0]) == [False, False, False, True]
     for child in (model.node_int[0, LEFT], model.node_int[0, RIGHT]):
@@ -560,7 +560,7 @@ def grown_model() -> TreeModel:
         a = int(gen.integers(3))
         model.insert(s, a, s + (0.2 if s[0] > 0 else -0.1) * (a - 1), float(s[1] > 1), bool(gen.random() < 0.05))
         if gen.random() < 0.2:
-            model.count_planning(model.lookup(s), a)
+            tree_count_planning(model.node_int, model.lookup(s), a)
     assert model.n_leaves > 5
     return model
 
@@ -654,16 +654,14 @@ def test_arguments_are_validated(changes, error, match):
 def test_method_inputs_are_validated():
     """States of the wrong size or not finite, and actions out of range, are refused."""
     model = TreeModel(2, 2, [0, 0], [1, 1], 0.1, 1, 0.1, 0.1)
-    with pytest.raises(ValueError, match="2 entries"):
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
         model.insert([0.5], 0, [0.5, 0.5], 0.0, False)
     with pytest.raises(ValueError, match="finite"):
         model.insert([0.5, np.nan], 0, [0.5, 0.5], 0.0, False)
-    with pytest.raises(ValueError, match="outside"):
+    with pytest.raises(ValueError, match=r"action must be in \[0, 1\]"):
         model.predict([0.5, 0.5], 2)
     with pytest.raises(TypeError, match="action"):
         model.predict([0.5, 0.5], 1.0)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="not a leaf"):
-        model.count_planning(5, 0)
 
 
 def test_introspection():

@@ -41,25 +41,8 @@ def action_score(delta_q: float, count_a: float, log_count: float, lam: float, n
     return score + lam * math.sqrt(log_count / count)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def select_action(
-    delta_q: np.ndarray, leaf_action_counts: np.ndarray, leaf_count: float, lam: float, nu: float, rng: np.ndarray
-) -> int:
-    """eq. 13: the action maximizing (1-λ)|ΔQ(s,a)| + λ sqrt(log C_Node(i) / C_Node(i,a)); ties at random.
-
-    :param delta_q: ΔQ(s, ·), (A,) float64
-    :param leaf_action_counts: C_Node(i, ·), (A,) (int64 or float64)
-    :param leaf_count: C_Node(i)
-    :param lam: λ, weight of the exploration term
-    :param nu: ν, the stand-in for C_Node(i,a) = 0
-    :param rng: PRNG state (int64[4]), drawn from only when actions tie
-    """
-    counts = np.ascontiguousarray(leaf_action_counts).reshape((1, leaf_action_counts.shape[0]))
-    return select_action_row(delta_q, counts, 0, 0, leaf_count, lam, nu, rng)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def select_action_row(
     delta_q: np.ndarray,
     counts: np.ndarray,
     row: int,
@@ -69,10 +52,19 @@ def select_action_row(
     nu: float,
     rng: np.ndarray,
 ) -> int:
-    """eq. 13 (:func:`select_action`) reading C_Node(i,a) in place at ``counts[row, first_col + a]``, without a view.
+    """eq. 13: the action maximizing (1-λ)|ΔQ(s,a)| + λ sqrt(log C_Node(i) / C_Node(i,a)); ties at random.
 
-    With the tree model: ``select_action_row(dq, node_int, leaf, PLAN_COUNT_A, node_int[leaf, PLAN_COUNT], ...)``.
-    The same draws as :func:`select_action` on the same counts.
+    C_Node(i,a) is read in place at ``counts[row, first_col + a]``; with the tree model:
+    ``select_action(dq, node_int, leaf, PLAN_COUNT_A, node_int[leaf, PLAN_COUNT], ...)``.
+
+    :param delta_q: ΔQ(s, ·), (A,) float64
+    :param counts: the array holding C_Node(i, ·) (int64 or float64, 2-D)
+    :param row: its row
+    :param first_col: the column of C_Node(i, 0)
+    :param leaf_count: C_Node(i)
+    :param lam: λ, weight of the exploration term
+    :param nu: ν, the stand-in for C_Node(i,a) = 0
+    :param rng: PRNG state (int64[4]), drawn from only when actions tie
     """
     log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
     best, n_best, chosen = -math.inf, 0, -1
@@ -88,24 +80,4 @@ def select_action_row(
     if n_best == 0:
         # every score NaN: no preference
         chosen = randint(rng, delta_q.shape[0])
-    # every array used last here, in one block: numba then drops the reference counting of the arguments
-    _ = delta_q.size + counts.size + rng.size
     return chosen
-
-
-@nb.njit(cache=True, error_model="numpy")
-def random_action(n_actions: int, rng: np.ndarray) -> int:
-    """Tree-based Dyna-Q's planning action: uniform over the n_actions actions."""
-    return randint(rng, n_actions)
-
-
-def check_action_selection(lam: float, nu: float) -> tuple[float, float]:
-    """λ and ν validated: λ in [0, 1] (the paper states [0, 0.5) but uses 0.9 in Table III), ν in [0, 1)."""
-    for name, value in (("lam", lam), ("nu", nu)):
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise TypeError(f"{name} must be a real number, got {value!r}")
-    if not 0.0 <= lam <= 1.0:
-        raise ValueError(f"lam (λ of eq. 13) must be in [0, 1], got {lam}")
-    if not 0.0 <= nu < 1.0:
-        raise ValueError(f"nu (ν of eq. 13) must be in [0, 1), got {nu}")
-    return float(lam), float(nu)

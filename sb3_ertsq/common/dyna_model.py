@@ -264,25 +264,3 @@ class DynaModel(ModelComponent):
         if s_next < 0:
             raise ValueError(f"(s={s}, a={a}) has not been observed")
         return s_next, float(self.rewards[s, a]), bool(self.transitions[s, a, 1])
-
-    def sample(self, rng: np.ndarray) -> tuple[int, int]:
-        """An observed (s, a) drawn as in Algorithm 1 steps 5-6, (-1, -1) if nothing was observed."""
-        s, a = model_sample(self.actions, self.states, rng)
-        return int(s), int(a)
-
-    def plan(self, q: np.ndarray, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
-        """``n_updates`` planning updates of ``q`` in place (Algorithm 1 steps 5-8); the sum of |TD errors|."""
-        check_int("n_updates", n_updates, 0)
-        return float(
-            model_plan(
-                q,
-                self.transitions,
-                self.rewards,
-                self.actions,
-                self.states,
-                int(n_updates),
-                float(learning_rate),
-                float(gamma),
-                rng,
-            )
-        )

@@ -50,7 +50,7 @@ class VecDiscretizeObservation(VecEnvWrapper):
         states = np.asarray(obs, dtype=np.float64).reshape(-1, self.grid.n_dims)
         return {STATE_KEY: states, CELL_KEY: self.grid.cells(states)}
 
-    def reset(self) -> dict[str, np.ndarray]:  # type: ignore[override]
+    def reset(self) -> dict[str, np.ndarray]:
         return self._pair(self.venv.reset())  # type: ignore[arg-type]
 
     def step_wait(self) -> VecEnvStepReturn:
@@ -60,7 +60,7 @@ class VecDiscretizeObservation(VecEnvWrapper):
             if terminal is not None:
                 state = np.asarray(terminal, dtype=np.float64).ravel()
                 info["terminal_observation"] = {STATE_KEY: state, CELL_KEY: self.grid.cell(state)}
-        return self._pair(obs), rewards, dones, infos  # type: ignore[arg-type, return-value]
+        return self._pair(obs), rewards, dones, infos  # type: ignore[arg-type]
 
 
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:

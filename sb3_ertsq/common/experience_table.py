@@ -344,19 +344,6 @@ class ExperienceTable(ModelComponent):
             )
         )
 
-    def sample(self, rng: np.ndarray) -> int:
-        """A stored slot drawn uniformly with ``rng`` (an rng state array), -1 if empty."""
-        return int(table_sample(self.counters, rng))
-
-    def replay(self, q: np.ndarray, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
-        """``n_updates`` eq. 3 updates of ``q`` in place from uniformly drawn experiences; the sum of |TD errors|."""
-        check_int("n_updates", n_updates, 0)
-        return float(
-            table_replay(
-                q, self.transitions, self.rewards, self.counters, int(n_updates), float(learning_rate), float(gamma), rng
-            )
-        )
-
     def experience(self, slot: int) -> tuple[int, int, int, float, bool]:
         """The experience ``(s, a, s', r, terminal)`` stored in ``slot`` (in ``[0, size)``)."""
         check_int("slot", slot, 0, self.size - 1)

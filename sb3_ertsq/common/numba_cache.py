@@ -85,7 +85,7 @@ def cache_root() -> Path:
     raise OSError(f"no writable folder for numba's cache among {[str(c) for c in candidates]}; set {CACHE_DIR_ENV_VAR}")
 
 
-class PackageCacheLocator(caching._CacheLocator):  # type: ignore[misc]
+class PackageCacheLocator(caching._CacheLocator):
     """Caches the package's kernels under the folder of the package's source hash (module docstring)."""
 
     roots: list[Path] = []

@@ -12,6 +12,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from sb3_ertsq.common.validation import check_seed
+
 RNG_STATE_SIZE = 4
 
 _DOUBLE_UNIT = 1.0 / 9007199254740992.0  # 2**-53
@@ -58,10 +60,9 @@ def seed_state(seed: int | None) -> np.ndarray:
 
     ``None`` draws the seed from the operating system's entropy.
     """
+    seed = check_seed(seed)
     if seed is None:
         seed = int(np.random.SeedSequence().entropy % (1 << 64))  # type: ignore[operator]
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-        raise TypeError(f"seed must be an int or None, got {seed!r}")
     mask = (1 << 64) - 1
     x = int(seed) & mask
     words = []

@@ -27,7 +27,7 @@ import numpy as np
 
 from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.rng import RNG_STATE_SIZE, randint
-from sb3_ertsq.common.validation import check_int
+from sb3_ertsq.common.validation import check_int, check_vector
 
 SIZE, N_SEEN = 0, 1
 META_SIZE = 2
@@ -124,8 +124,6 @@ def state_memory_record(rows: np.ndarray, table: np.ndarray, meta: np.ndarray, s
             for d in range(state.shape[0]):
                 rows[row, d] = state[d]
             table[slot] = row
-    # every array used last here, in one block: numba then drops the reference counting of the arguments
-    _ = rows.size + table.size + meta.size + state.size + rng.size
     return row
 
 
@@ -209,12 +207,7 @@ class StateMemory(ModelComponent):
             raise ValueError("state memory arrays: " + _CHECK_MESSAGES[code])
 
     def _state(self, state: Any) -> np.ndarray:
-        arr = np.ascontiguousarray(state, dtype=np.float64).reshape(-1)
-        if arr.shape != (self.n_dims,):
-            raise ValueError(f"state must have {self.n_dims} entries, got shape {np.shape(state)}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"state must be finite, got {arr.tolist()}")
-        return arr
+        return check_vector("state", state, self.n_dims)
 
     @staticmethod
     def _rng(rng: Any) -> np.ndarray:

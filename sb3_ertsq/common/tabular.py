@@ -117,7 +117,7 @@ class TabularAlgorithm(BaseAlgorithm):
     ) -> None:
         # The env may come first: QLearning("MazeEnv-v0"), as with the design card's ERTSQ("MazeEnv-v0").
         if env is None and not isinstance(policy, type) and not (isinstance(policy, str) and policy in self.policy_aliases):
-            policy, env = "TabularPolicy", policy  # type: ignore[assignment]
+            policy, env = "TabularPolicy", policy
         if isinstance(policy, str) and policy not in self.policy_aliases:
             raise ValueError(f"unknown policy {policy!r}; {type(self).__name__} supports {list(self.policy_aliases)}")
         if str(device) not in ("auto", "cpu"):
@@ -131,10 +131,10 @@ class TabularAlgorithm(BaseAlgorithm):
         self.algorithm_name = type(self).__name__
         grid: UniformGrid | None = None
         if env is not None:
-            env, grid = make_discretized_vec_env(env, bins=bins, bounds=bounds)  # type: ignore[arg-type]
+            env, grid = make_discretized_vec_env(env, bins=bins, bounds=bounds)
         super().__init__(
             policy=policy,  # type: ignore[arg-type]
-            env=env,  # type: ignore[arg-type]
+            env=env,
             learning_rate=learning_rate,
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
@@ -314,7 +314,7 @@ class TabularAlgorithm(BaseAlgorithm):
             }
         )
         self._learn_loop(total_timesteps, source, learn_step, actions, callback, log_interval)
-        self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}  # type: ignore[assignment]
+        self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}
         callback.on_training_end()
         return self
 
@@ -414,7 +414,7 @@ class TabularAlgorithm(BaseAlgorithm):
         return actions, state
 
     # ------------------------------------------------------------------ env handling
-    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:  # type: ignore[override]
+    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
         """Use ``env`` from now on; it is discretized with this model's grid (a discretized VecEnv must match it)."""
         venv, _ = make_discretized_vec_env(env, grid=self.grid)
         super().set_env(venv, force_reset=force_reset)
@@ -448,7 +448,7 @@ class TabularAlgorithm(BaseAlgorithm):
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
         try:
             with os.fdopen(fd, "wb") as handle:
-                super().save(handle, exclude=exclude, include=include)  # type: ignore[arg-type]
+                super().save(handle, exclude=exclude, include=include)
                 handle.flush()
                 os.fsync(handle.fileno())
             os.replace(tmp_name, target)
@@ -457,7 +457,7 @@ class TabularAlgorithm(BaseAlgorithm):
             raise
 
     @classmethod
-    def load(  # type: ignore[override]
+    def load(
         cls: type[SelfTabularAlgorithm],
         path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv | str | None = None,
@@ -489,13 +489,13 @@ class TabularAlgorithm(BaseAlgorithm):
         except (KeyError, TypeError, ValueError) as error:
             raise DamagedModelFileError(f"{path} has no valid discretization grid: {error}") from error
         if env is not None:
-            env, _ = make_discretized_vec_env(env, grid=grid)  # type: ignore[arg-type]
+            env, _ = make_discretized_vec_env(env, grid=grid)
         try:
             model = super().load(
                 io.BytesIO(raw),
                 env=env,
                 device="cpu",
-                custom_objects=custom_objects,  # type: ignore[arg-type]
+                custom_objects=custom_objects,
                 print_system_info=print_system_info,
                 force_reset=force_reset,
                 **kwargs,

@@ -19,7 +19,6 @@ import numpy as np
 from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.tree_invariants import CHECK_MESSAGES, tree_check
 from sb3_ertsq.common.tree_kernels import (
-    tree_count_planning,
     tree_insert,
     tree_lookup,
     tree_predict,
@@ -213,19 +212,10 @@ class TreeModel(ModelComponent):
         return self.node_int, self.node_float, self.leaf_stats, self.sample_int, self.sample_float, self.meta, self.params
 
     def _state(self, name: str, state: Any) -> np.ndarray:
-        arr = np.ascontiguousarray(state, dtype=np.float64).reshape(-1)
-        if arr.shape != (self.n_dims,):
-            raise ValueError(f"{name} must have {self.n_dims} entries, got shape {np.shape(state)}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-        return arr
+        return check_vector(name, state, self.n_dims)
 
     def _action(self, action: Any) -> int:
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-            raise TypeError(f"action must be an int in [0, {self.n_actions}), got {action!r}")
-        if not 0 <= action < self.n_actions:
-            raise ValueError(f"action {action} is outside [0, {self.n_actions})")
-        return int(action)
+        return check_int("action", action, 0, self.n_actions - 1)
 
     def _leaf(self, leaf: Any) -> int:
         leaf = int(leaf)
@@ -251,10 +241,6 @@ class TreeModel(ModelComponent):
             self.node_int, self.node_float, self.leaf_stats, self.params, self._state("state", state), self._action(action), mu
         )
         return bool(known), mu, float(reward), bool(terminal)
-
-    def count_planning(self, leaf: int, action: int) -> None:
-        """Count one planning update from (leaf, action) for eq. 13."""
-        tree_count_planning(self.node_int, self._leaf(leaf), self._action(action))
 
     def split_candidates(self, leaf: int, action: int) -> list[dict[str, float]]:
         """The candidate split values of (leaf, action) with their eq. 11 scores, ignoring condition 1.

@@ -53,3 +53,12 @@ def check_vector(name: str, value: Any, n_dims: int, *, broadcast: bool = False)
     if not np.all(np.isfinite(vector)):
         raise ValueError(f"{name} must be finite, got {vector.tolist()}")
     return np.ascontiguousarray(vector)
+
+
+def check_seed(seed: Any) -> int | None:
+    """A seed: an int (any size; only its low 64 bits matter) or None."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an int or None, got {seed!r}")
+    return int(seed)

@@ -7,7 +7,7 @@ import numba as nb
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.action_selection import select_action_row
+from sb3_ertsq.common.action_selection import select_action
 from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking, step_fault
@@ -40,7 +40,7 @@ def erts_q_step(
         # Algorithm 4, step 2: i_t drawn from I_R
         row, leaf, s = draw_recorded_state(a)
         # step 3: the action selection function, eq. 13
-        action = select_action_row(
+        action = select_action(
             a.delta_q[s],
             a.tree_node_int,
             leaf,
