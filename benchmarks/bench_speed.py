@@ -50,9 +50,11 @@ import sb3_ertsq
 from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
 from sb3_ertsq.experiment import paper_hyperparams
 from sb3_ertsq.experiment.provenance import cpu_name, git_commit
+from sb3_ertsq.experiment.report import update_section
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
+PAGE_TITLE = "Benchmarks"
 MOUNTAIN_CAR, MAZE = "MountainCarEnv-v0", "MazeEnv-v0"
 ENVS = (MOUNTAIN_CAR, MAZE)
 SEED = 0
@@ -572,7 +574,7 @@ def target_rows(cases: Sequence[Case]) -> list[list[str]]:
 
 def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, command: str, info: dict[str, str]) -> None:
     lines = [
-        "# Speed benchmark",
+        "## Speed: env steps per second",
         "",
         "Written by `benchmarks/bench_speed.py`; do not edit by hand, rerun it. Command:",
         "",
@@ -583,13 +585,13 @@ def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, 
     ]
     if args.quick:
         lines += ["> **Quick smoke run**: every case ran briefly; the numbers below are not meaningful.", ""]
-    lines += ["## Machine", "", *markdown_table(["", ""], [[key, value] for key, value in info.items()]), ""]
+    lines += ["### Machine", "", *markdown_table(["", ""], [[key, value] for key, value in info.items()]), ""]
     lines += [
-        f"## Env steps per second (median of {args.repeats}, round-robin)",
+        f"### Env steps per second (median of {args.repeats}, round-robin)",
         "",
         *markdown_table(RESULT_HEADER, result_rows(cases)),
         "",
-        "## Ratios",
+        "### Ratios",
         "",
         "The ratio of the medians, and the range of the per-round ratios (the two cases timed in the same round).",
         "",
@@ -598,14 +600,14 @@ def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, 
             [[what, env, f"{r:,.1f}×", f"{lo:,.1f}× – {hi:,.1f}×"] for what, env, r, lo, hi in ratio_rows(cases)],
         ),
         "",
-        "## Targets",
+        "### Targets",
         "",
         *markdown_table(
             ["case", "env", "target steps/s", "median steps/s", "verdict", "median per CPU-s", "on CPU time"],
             target_rows(cases),
         ),
         "",
-        "## How measured",
+        "### How measured",
         "",
         "One process runs every case. Each case is first warmed up untimed (a throwaway `learn()` of "
         f"{WARMUP_STEPS:,} steps, so numba has compiled or loaded every kernel; torch has run DQN's network once), then "
@@ -625,8 +627,7 @@ def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, 
         "Compare ratios within one run rather than numbers across runs.",
         "",
     ]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(lines))
+    update_section(path, "speed", "\n".join(lines), title=PAGE_TITLE)
 
 
 def print_table(cases: Sequence[Case]) -> None:

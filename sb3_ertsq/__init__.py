@@ -17,7 +17,8 @@ from sb3_ertsq.callbacks import (
 )
 from sb3_ertsq.common.default_callbacks import default_logging_callbacks
 from sb3_ertsq.common.discretizer import DiscretizeObservation, UniformGrid
-from sb3_ertsq.common.tabular import DamagedModelFileError
+from sb3_ertsq.common.faults import NonFiniteValueError
+from sb3_ertsq.common.model_file import DamagedModelFileError
 from sb3_ertsq.dyna_q import DynaQ
 from sb3_ertsq.envs import register_envs
 from sb3_ertsq.er_q_learning import ERQLearning
@@ -49,6 +50,7 @@ __all__ = [
     "EpisodesToThresholdCallback",
     "HParamCallback",
     "LearnerStatsCallback",
+    "NonFiniteValueError",
     "QLearning",
     "TreeDynaQ",
     "TreePartitionImageCallback",

@@ -6,7 +6,8 @@ import pytest
 
 import sb3_ertsq
 
-ALGORITHM_NAMES = [name for name in ("QLearning", "ERQLearning", "DynaQ", "TreeDynaQ", "ERTSQ") if hasattr(sb3_ertsq, name)]
+# Every algorithm, by name: a class that goes missing fails the tests instead of dropping out of them.
+ALGORITHM_NAMES = ["QLearning", "ERQLearning", "DynaQ", "TreeDynaQ", "ERTSQ"]
 
 
 @pytest.fixture(params=ALGORITHM_NAMES)

@@ -42,7 +42,7 @@ def test_quick_run_writes_every_case(tmp_path: Path) -> None:
     assert len({(case.label, case.env_id) for case in cases}) == len(cases)
     for case in cases:
         assert any(row.startswith(f"| {case.label} | `{case.env_id}` |") for row in rows), (case.label, case.env_id)
-    for heading in ("## Machine", "## Ratios", "## Targets", "## How measured", "Quick smoke run"):
+    for heading in ("### Machine", "### Ratios", "### Targets", "### How measured", "Quick smoke run"):
         assert heading in text
     assert "QLearning / DQN" in text
     assert text.count("**PASS**") + text.count("**MISS**") == 4

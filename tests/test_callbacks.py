@@ -31,7 +31,7 @@ from sb3_ertsq.plotting import render_partition
 
 # The paper's mountain-car settings (Table I) and grid: episodes end within the 2000-step limit.
 MOUNTAIN_CAR = {"learning_rate": 0.7, "gamma": 0.8, "exploration_rate": 0.05, "bins": [40, 40]}
-TREE_ALGORITHMS = [name for name in ("TreeDynaQ", "ERTSQ") if hasattr(sb3_ertsq, name)]
+TREE_ALGORITHMS = ["TreeDynaQ", "ERTSQ"]
 
 
 def read_run(logdir: Path) -> EventAccumulator:

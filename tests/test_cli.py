@@ -13,6 +13,7 @@ import pytest
 import yaml
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+import sb3_ertsq
 from sb3_ertsq import DynaQ, QLearning
 from sb3_ertsq.cli import CLIError, TrainArgs, main, save_base, train
 from sb3_ertsq.envs import NATIVE_VEC_ENVS
@@ -20,6 +21,8 @@ from sb3_ertsq.experiment import ALGORITHMS, ExperimentError, default_hyperparam
 from sb3_ertsq.experiment.hyperparams import resolve_hyperparams
 
 REPO = Path(__file__).resolve().parents[1]
+# the YAML files beside the package imported (a checkout's, or a copy's in scripts/mutation_check.py)
+HYPERPARAMS_DIR = Path(sb3_ertsq.__file__).resolve().parents[1] / "scripts" / "hyperparams"
 
 
 def quick(tmp_path: Path, *extra: str, algo: str = "qlearning", env: str = "MountainCarEnv-v0", steps: int = 3000) -> list:
@@ -67,7 +70,7 @@ def test_train_saves_model_config_and_tensorboard(tmp_path):
     assert config["hyperparams"]["learning_rate"] == 0.7 and config["hyperparams"]["planning_steps"] == 2
     assert config["hyperparams"]["initial_q_value"] == 0.0 and config["hyperparams"]["bins"] == [40, 40]
     assert config["seed"] == 3 and config["n_envs"] == 1 and config["total_timesteps"] == 6000
-    assert config["hyperparams_file"] == str(REPO / "scripts" / "hyperparams" / "dynaq.yml")
+    assert config["hyperparams_file"] == str(HYPERPARAMS_DIR / "dynaq.yml")
     assert set(config["versions"]) >= {"sb3-ertsq", "stable-baselines3", "gymnasium", "numba", "python"}
     assert config["command"].startswith("sb3-ertsq train --algo dynaq") and "planning_steps=2" in config["command"]
     assert config["status"] == "finished" and config["result"]["num_timesteps"] == 6000
@@ -152,7 +155,7 @@ def test_default_hyperparams_found():
     """Each algorithm's YAML is found in scripts/hyperparams, and every entry is accepted by its class."""
     for algo, cls in ALGORITHMS.items():
         path = default_hyperparams_file(algo)
-        assert path == REPO / "scripts" / "hyperparams" / f"{algo}.yml"
+        assert path == HYPERPARAMS_DIR / f"{algo}.yml"
         for env_id in ("MountainCarEnv-v0", "MazeEnv-v0"):
             entry, notice = load_hyperparams(path, env_id)
             assert notice is None and "n_timesteps" in resolve_hyperparams(cls, entry, {})
@@ -213,6 +216,6 @@ def test_hyperparams_folder_from_environment(tmp_path, monkeypatch):
     (tmp_path / "qlearning.yml").write_text("MountainCarEnv-v0:\n  n_timesteps: 800\n  gamma: 0.5\n")
     monkeypatch.setenv("SB3_ERTSQ_HYPERPARAMS", str(tmp_path))
     assert default_hyperparams_file("qlearning") == tmp_path / "qlearning.yml"
-    assert default_hyperparams_file("dynaq") == REPO / "scripts" / "hyperparams" / "dynaq.yml"
+    assert default_hyperparams_file("dynaq") == HYPERPARAMS_DIR / "dynaq.yml"
     model = train(TrainArgs(algo="qlearning", env="MountainCarEnv-v0", progress_bar=False, save_path=str(tmp_path / "m")))
     assert model.num_timesteps == 800 and model.gamma == 0.5

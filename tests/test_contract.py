@@ -22,7 +22,8 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_ertsq.common.tabular import DamagedModelFileError
+from sb3_ertsq.common import model_file
+from sb3_ertsq.common.model_file import DamagedModelFileError
 
 BUILT_IN = ["MountainCarEnv-v0", "MazeEnv-v0"]
 
@@ -208,9 +209,9 @@ def test_damaged_files_are_refused(algo, tmp_path):
     (tmp_path / "truncated.zip").write_bytes(raw[: len(raw) // 2])
     with pytest.raises(DamagedModelFileError):
         algo.load(tmp_path / "truncated.zip")
-    # Flip bytes inside the stored learner-state arrays: the zip CRC must catch it.
+    # Flip bytes inside the largest stored array: the zip CRC must catch it.
     with zipfile.ZipFile(path) as archive:
-        info = archive.getinfo("learner_state.pth")
+        info = max((i for i in archive.infolist() if i.filename.startswith("arrays/")), key=lambda i: i.compress_size)
     flipped = bytearray(raw)
     start = info.header_offset + 30 + len(info.filename) + len(info.extra) + info.compress_size // 2
     for k in range(start, start + 8):
@@ -272,21 +273,26 @@ def test_set_env_and_get_env(algo):
         )
 
 
-def test_atomic_save_keeps_previous_file(algo, tmp_path):
+def test_atomic_save_keeps_previous_file(algo, tmp_path, monkeypatch):
     """A save that dies half-way leaves the previous file intact and loadable."""
     model = algo("MazeEnv-v0", seed=0)
     model.learn(300)
     path = tmp_path / "model.zip"
     model.save(path)
     original = path.read_bytes()
+    written = []
 
-    class Unpicklable:
-        def __reduce__(self):
+    def dies_after_two_arrays(*args, **kwargs):
+        if len(written) == 2:
             raise RuntimeError("crash while writing")
+        written.append(args)
+        return np.lib.format.write_array(args[0], args[1])
 
-    model.crash_marker = Unpicklable()  # the write fails half-way through serialization
+    # the write fails half-way through the arrays
+    monkeypatch.setattr(model_file.np, "save", dies_after_two_arrays)
     with pytest.raises(RuntimeError, match="crash while writing"):
         model.save(path)
+    monkeypatch.undo()
     assert path.read_bytes() == original
     assert [p.name for p in Path(tmp_path).iterdir()] == ["model.zip"]
     algo.load(path)

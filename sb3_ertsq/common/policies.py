@@ -7,6 +7,7 @@ pickled objects.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,14 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid, cells_of
+from sb3_ertsq.common.files import atomic_write
+from sb3_ertsq.common.model_file import (
+    DamagedModelFileError,
+    read_model_file,
+    space_from_json,
+    space_to_json,
+    write_model_file,
+)
 
 
 class ArrayBank(th.nn.Module):
@@ -70,6 +79,38 @@ class TabularPolicy(BasePolicy):
             initial_q_value=self.initial_q_value,
         )
         return data
+
+    def save(self, path: str) -> None:
+        """Save the policy alone (its constructor arguments and Q-table), as JSON and arrays: no pickles."""
+        arguments = self._get_constructor_parameters()
+        data = {
+            "policy": type(self).__name__,
+            "observation_space": space_to_json(self.observation_space),
+            "action_space": space_to_json(self.action_space),
+            "arguments": {name: arguments[name] for name in ("grid_bins", "grid_low", "grid_high", "initial_q_value")},
+        }
+        atomic_write(path, lambda handle: write_model_file(handle, data, {"policy": {"q_table": self.q_table}}))
+
+    @classmethod
+    def load(cls, path: str, device: th.device | str = "auto") -> TabularPolicy:
+        """Load a policy saved by :meth:`save`, without unpickling anything (DamagedModelFileError if it is not one)."""
+        raw = Path(path).read_bytes()
+        file = read_model_file(raw, str(path))
+        data = file.data
+        if data.get("policy") != cls.__name__:
+            raise DamagedModelFileError(f"{path} does not hold a {cls.__name__} (it holds {data.get('policy')!r})")
+        try:
+            observation_space, action_space = space_from_json(data["observation_space"]), space_from_json(data["action_space"])
+            if not isinstance(observation_space, spaces.Dict) or not isinstance(action_space, spaces.Discrete):
+                raise TypeError(f"the spaces {observation_space} / {action_space} are not a tabular policy's")
+            policy = cls(observation_space, action_space, **data["arguments"])
+        except (KeyError, TypeError, ValueError) as error:
+            raise DamagedModelFileError(f"{path}: the policy's arguments are not valid: {error}") from error
+        q_table = file.arrays["policy"].get("q_table")
+        if q_table is None or q_table.shape != policy.q_table.shape or not np.all(np.isfinite(q_table)):
+            raise DamagedModelFileError(f"{path}: the Q-table is missing, of the wrong shape, or not finite")
+        np.copyto(policy.q_table, q_table)
+        return policy
 
     def observation_cells(self, observation: np.ndarray | dict[str, np.ndarray]) -> tuple[np.ndarray, bool]:
         """The cells s = discrete(i) of a single or batched observation, and whether it was batched.

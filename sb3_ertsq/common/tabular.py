@@ -9,13 +9,10 @@ model and planning by contributing arrays and one compiled per-step kernel (see 
 from __future__ import annotations
 
 import io
-import os
 import pathlib
 import sys
-import tempfile
 import time
 import warnings
-import zipfile
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, TypeVar
 
@@ -24,16 +21,17 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
+from sb3_ertsq.common import persistence
 from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.default_callbacks import attach_default_callbacks
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid
 from sb3_ertsq.common.env_util import Bounds, describe_env, make_discretized_vec_env
 from sb3_ertsq.common.faults import DESCRIPTIONS, NonFiniteValueError
+from sb3_ertsq.common.files import atomic_write
 from sb3_ertsq.common.kernel_arrays import bind_kernel, make_kernel_arrays
 from sb3_ertsq.common.kernels import (
     N_STATS,
@@ -43,31 +41,14 @@ from sb3_ertsq.common.kernels import (
     STAT_REAL_UPDATES,
     epsilon_greedy,
 )
+from sb3_ertsq.common.model_file import DamagedModelFileError, read_model_file, write_model_file
 from sb3_ertsq.common.policies import ArrayBank, TabularPolicy
-from sb3_ertsq.common.rng import RNG_STATE_SIZE, seed_state
+from sb3_ertsq.common.rng import seed_state
 from sb3_ertsq.common.transitions import TransitionSource, VecEnvTransitions
-from sb3_ertsq.common.validation import check_real
+from sb3_ertsq.common.validation import check_int, check_real, check_seed
 
 SelfTabularAlgorithm = TypeVar("SelfTabularAlgorithm", bound="TabularAlgorithm")
 ComponentT = TypeVar("ComponentT", bound=ModelComponent)
-
-# Errors raised while reading a damaged or truncated model file.
-_READ_ERRORS = (
-    zipfile.BadZipFile,
-    EOFError,
-    KeyError,
-    ValueError,
-    RuntimeError,
-    TypeError,
-    OSError,
-    AttributeError,
-    IndexError,
-    UnicodeDecodeError,
-)
-
-
-class DamagedModelFileError(ValueError):
-    """A model file that is truncated, corrupted, or holds arrays that break the model's invariants."""
 
 
 class TabularAlgorithm(BaseAlgorithm):
@@ -126,6 +107,13 @@ class TabularAlgorithm(BaseAlgorithm):
         self.exploration_rate = check_real("exploration_rate", exploration_rate, 0.0, 1.0)
         learning_rate = check_real("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
         self.initial_q_value = check_real("initial_q_value", initial_q_value, -np.inf, np.inf, True, True)
+        stats_window_size = check_int("stats_window_size", stats_window_size, 1)
+        verbose = check_int("verbose", verbose, 0)
+        seed = check_seed(seed)
+        if tensorboard_log is not None and not isinstance(tensorboard_log, (str, pathlib.Path)):
+            raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
+        if policy_kwargs is not None and not (isinstance(policy_kwargs, dict) and not policy_kwargs):
+            raise ValueError(f"TabularPolicy takes no policy_kwargs, got {policy_kwargs!r}")
         self.bins = bins
         self.bounds = bounds
         self.algorithm_name = type(self).__name__
@@ -415,46 +403,43 @@ class TabularAlgorithm(BaseAlgorithm):
 
     # ------------------------------------------------------------------ env handling
     def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
-        """Use ``env`` from now on; it is discretized with this model's grid (a discretized VecEnv must match it)."""
+        """Use ``env`` from now on, discretized with this model's grid, with any number of copies.
+
+        Its observation and action spaces must be the model's: a ValueError names both otherwise.
+        """
         venv, _ = make_discretized_vec_env(env, grid=self.grid)
-        super().set_env(venv, force_reset=force_reset)
+        for what, theirs, ours in (
+            ("observation space", venv.observation_space, self.observation_space),
+            ("action space", venv.action_space, self.action_space),
+        ):
+            if theirs != ours:
+                raise ValueError(f"the env's {what} {theirs} does not match the model's {ours}")
+        self._vec_normalize_env = unwrap_vec_normalize(venv)
+        if force_reset:
+            self._last_obs = None
+        self.n_envs = venv.num_envs
+        self.env = venv
         self._transient_reset()
 
     # ------------------------------------------------------------------ persistence
-    def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "_source",
-            "_source_env",
-            "_predict_rng",
-            "_last_obs",
-            "_last_original_obs",
-            "_last_episode_starts",
-            "lr_schedule",
-        ]
-
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "learner_state"], []
 
     def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude: Any = None, include: Any = None) -> None:
-        """Save to a zip file atomically: written to a temporary file beside it, then renamed over it."""
-        if isinstance(path, io.BufferedIOBase):
-            super().save(path, exclude=exclude, include=include)
-            return
-        target = pathlib.Path(path)
-        if target.suffix == "":
-            target = target.with_suffix(".zip")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                super().save(handle, exclude=exclude, include=include)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp_name, target)
-        except BaseException:
-            pathlib.Path(tmp_name).unlink(missing_ok=True)
-            raise
+        """Save the model as JSON and arrays, never pickles (sb3_ertsq.common.model_file).
+
+        A path is written atomically (a temporary file beside it, then renamed over it), through a symbolic link,
+        keeping the mode of the file it replaces; ``.zip`` is added to a path without a suffix, as SB3 does.
+        """
+        if exclude is not None or include is not None:
+            raise ValueError("sb3_ertsq model files hold a fixed set of entries: exclude and include are not supported")
+        data, arrays = persistence.file_data(self), persistence.file_arrays(self)
+        if isinstance(path, (str, pathlib.Path)):
+            target = pathlib.Path(path)
+            target = target.with_suffix(".zip") if target.suffix == "" else target
+            atomic_write(target, lambda handle: write_model_file(handle, data, arrays))
+        else:
+            write_model_file(path, data, arrays)
 
     @classmethod
     def load(
@@ -467,67 +452,63 @@ class TabularAlgorithm(BaseAlgorithm):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> SelfTabularAlgorithm:
-        """Load a model saved by ``save``; a truncated, corrupted or foreign file raises :class:`DamagedModelFileError`."""
-        if isinstance(path, (str, pathlib.Path)):
-            path = pathlib.Path(path)
-            if not path.exists() and path.suffix == "":
-                path = path.with_suffix(".zip")
-            if not path.exists():
-                raise FileNotFoundError(f"no model file at {path}")
-            raw = path.read_bytes()
-        else:
-            raw = path.read()
-        try:
-            data, _, _ = load_from_zip_file(io.BytesIO(raw), device="cpu", custom_objects=custom_objects)
-        except _READ_ERRORS as error:
-            raise DamagedModelFileError(f"{path} is not a readable model file (truncated or corrupted): {error}") from error
-        if not isinstance(data, dict) or data.get("algorithm_name") != cls.__name__:
-            found = data.get("algorithm_name") if isinstance(data, dict) else None
-            raise DamagedModelFileError(f"{path} does not hold a {cls.__name__} model (it holds {found!r})")
-        try:
-            grid = UniformGrid(data["_grid_bins"], data["_grid_low"], data["_grid_high"])
-        except (KeyError, TypeError, ValueError) as error:
-            raise DamagedModelFileError(f"{path} has no valid discretization grid: {error}") from error
+        """Load a model saved by ``save``, without unpickling anything.
+
+        A truncated, corrupted, foreign or pickle-holding file, or one whose values or arrays are not valid, raises
+        :class:`DamagedModelFileError` saying what is wrong; ``kwargs`` override saved constructor arguments and are
+        validated like them; ``env`` must match the model's spaces (ValueError naming both otherwise).
+        """
+        if custom_objects:
+            raise ValueError("sb3_ertsq model files hold no pickled objects: custom_objects has nothing to replace")
+        raw, origin = persistence.read_source(path)
+        model = persistence.load_model(cls, read_model_file(raw, origin, expected=cls.__name__), origin, kwargs)
         if env is not None:
-            env, _ = make_discretized_vec_env(env, grid=grid)
-        try:
-            model = super().load(
-                io.BytesIO(raw),
-                env=env,
-                device="cpu",
-                custom_objects=custom_objects,
-                print_system_info=print_system_info,
-                force_reset=force_reset,
-                **kwargs,
-            )
-        except _READ_ERRORS as error:
-            raise DamagedModelFileError(f"{path} could not be loaded (damaged or inconsistent): {error}") from error
-        model._check_loaded_arrays(str(path))
+            model.set_env(env, force_reset=force_reset)
         return model
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device="cpu")
-        self._check_loaded_arrays("the given parameters")
+        """Load arrays from a model file or a ``get_parameters()`` dict; all are checked before any is copied in."""
+        if isinstance(load_path_or_dict, dict):
+            arrays = {
+                group: {
+                    name.removeprefix("arrays.") if group == "policy" else name: value.detach().cpu().numpy()
+                    for name, value in state.items()
+                }
+                for group, state in load_path_or_dict.items()
+            }
+            origin = "the given parameters"
+        else:
+            raw, origin = persistence.read_source(load_path_or_dict)
+            arrays = read_model_file(raw, origin).arrays
+        self._commit_arrays(arrays, origin)
 
-    def _check_loaded_arrays(self, origin: str) -> None:
-        """Refuse arrays that break the model's invariants (a damaged file must not load half-way)."""
-        q = self.policy.q_table
-        problems = []
-        if not np.all(np.isfinite(q)):
-            problems.append("the Q-table holds non-finite values")
-        rng = self._array("rng_state")
-        if rng.shape != (RNG_STATE_SIZE,) or not np.any(rng):
-            problems.append("the PRNG state is invalid")
-        problems.extend(self._learner_state_problems())
+    def _commit_arrays(self, arrays: dict[str, dict[str, np.ndarray]], origin: str) -> None:
+        """Copy ``arrays`` into the model's buffers once every one of them is checked (never half-way)."""
+        problems = persistence.array_problems(self, arrays)
         if problems:
             raise DamagedModelFileError(f"{origin}: {'; '.join(problems)}")
+        np.copyto(self.policy.q_table, arrays["policy"]["q_table"])
+        for name, live in self.learner_state.views().items():
+            np.copyto(live, arrays["learner_state"][name])
 
-    def _learner_state_problems(self) -> list[str]:
-        """Invariant violations in the model components' arrays (empty when sound)."""
-        problems = []
-        for component in self._components.values():
-            try:
-                component.validate()
-            except ValueError as error:
-                problems.append(f"the {component.description} is inconsistent: {error}")
-        return problems
+    def _learner_state_problems(self, learner_state: dict[str, np.ndarray]) -> list[str]:
+        """Invariant violations in learned arrays outside the model components (here: any non-finite float)."""
+        owned = {f"{prefix}_{name}" for prefix, c in self._components.items() for name in c.ARRAY_NAMES}
+        return [
+            f"{name} holds non-finite values"
+            for name, array in learner_state.items()
+            if name not in owned and array.dtype.kind == "f" and not np.all(np.isfinite(array))
+        ]
+
+    def _check_spaces_against_grid(self, origin: str) -> None:
+        """The saved spaces must fit the grid and the Q-table (a file whose parts disagree is damaged)."""
+        grid, observation, action = self.grid, self.observation_space, self.action_space
+        fits = (
+            isinstance(action, gym.spaces.Discrete)
+            and int(action.start) == 0
+            and isinstance(observation, gym.spaces.Dict)
+            and observation[STATE_KEY].shape == (grid.n_dims,)
+            and observation[CELL_KEY] == gym.spaces.Discrete(grid.n_cells)
+        )
+        if not fits:
+            raise DamagedModelFileError(f"{origin}: the spaces {observation} / {action} do not fit the grid {grid}")

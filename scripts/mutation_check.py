@@ -1,0 +1,321 @@
+"""Mutation check: do the fast tests fail when a method is wrong?
+
+Each mutant changes one line of the package (a copy of it: the checkout is never touched) into a plausible mistake
+in one of the five methods, the tree model, I_R, eq. 13 or eq. 3. The fast tests (``-m "not slow"``) then run
+against the mutated copy, stopping at the first failure; a mutant is *killed* when a test fails, and *survives*
+when the whole fast suite passes. Every mutant must be killed. The golden-hash test is left out: it fails on any
+change of results, so it would kill every mutant without saying whether a test of the method's behaviour notices.
+
+Each mutant compiles the package's kernels afresh (the numba cache is keyed by the sources), so a run takes about a
+minute per mutant on 2 cores.
+
+    python scripts/mutation_check.py                # every mutant, report to stdout
+    python scripts/mutation_check.py --only eq3-no-beta tree-no-q-update
+    python scripts/mutation_check.py --list
+    python scripts/mutation_check.py --output docs/mutation-check.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """A one-line change: in ``path`` (relative to the repository), the line holding ``original`` becomes ``mutated``."""
+
+    key: str
+    path: str
+    original: str
+    mutated: str
+    what: str
+
+
+MUTANTS = (
+    # eq. 3 and acting
+    Mutant(
+        "eq3-no-beta",
+        "sb3_ertsq/common/kernels.py",
+        "value = q[s, a] + learning_rate * delta",
+        "value = q[s, a] + delta",
+        "eq. 3 without the learning rate β",
+    ),
+    Mutant(
+        "eq3-no-gamma",
+        "sb3_ertsq/common/kernels.py",
+        "target += gamma * best",
+        "target += best",
+        "eq. 3 without the discount γ",
+    ),
+    Mutant(
+        "eq3-bootstraps-terminal",
+        "sb3_ertsq/common/kernels.py",
+        "    if not terminal:",
+        "    if True:",
+        "eq. 3 bootstraps past terminal states",
+    ),
+    Mutant(
+        "greedy-ties-first",
+        "sb3_ertsq/common/kernels.py",
+        "            if randint(rng, n_best) == 0:",
+        "            if False:",
+        "greedy ties always go to the first action",
+    ),
+    Mutant(
+        "epsilon-inverted",
+        "sb3_ertsq/common/kernels.py",
+        "if uniform(rng) < exploration_rate:",
+        "if uniform(rng) > exploration_rate:",
+        "ε-greedy explores with probability 1 - ε",
+    ),
+    Mutant(
+        "q-learning-no-update",
+        "sb3_ertsq/q_learning/q_learning.py",
+        "    real_updates(a, learning_rate, gamma)",
+        "    pass",
+        "QLearning makes no eq. 3 update",
+    ),
+    Mutant(
+        "advance-to-terminal",
+        "sb3_ertsq/common/kernels.py",
+        "    a.state[:] = a.reset_state",
+        "    a.state[:] = a.next_state",
+        "after an episode end, i_t is the terminal observation instead of the reset one",
+    ),
+    # Q-learning with experience replay
+    Mutant(
+        "fifo-overwrites-one-slot",
+        "sb3_ertsq/common/experience_table.py",
+        "slot = arrival % capacity",
+        "slot = 0",
+        "replacement by time overwrites one slot",
+    ),
+    Mutant(
+        "reward-rule-ties-evict",
+        "sb3_ertsq/common/experience_table.py",
+        "if not reward > rewards[slot]:",
+        "if not reward >= rewards[slot]:",
+        "replacement by reward evicts on ties",
+    ),
+    Mutant(
+        "replay-newest-only",
+        "sb3_ertsq/common/experience_table.py",
+        "        slot = randint(rng, size)",
+        "        slot = size - 1",
+        "replay draws the newest experience every time",
+    ),
+    # Dyna-Q
+    Mutant(
+        "dyna-self-loop",
+        "sb3_ertsq/common/dyna_model.py",
+        "    transitions[s, a, 0] = s_next",
+        "    transitions[s, a, 0] = s",
+        "the Dyna model predicts s' = s",
+    ),
+    Mutant(
+        "dyna-first-action-only",
+        "sb3_ertsq/common/dyna_model.py",
+        "    a = actions[s, 1 + randint(rng, actions[s, 0])]",
+        "    a = actions[s, 1]",
+        "Dyna planning draws only the first action taken in a state",
+    ),
+    # the tree model
+    Mutant(
+        "split-condition-2-flipped",
+        "sb3_ertsq/common/tree_kernels.py",
+        "        if var > best_var:",
+        "        if var < best_var:",
+        "condition 2 picks a variance below σ²_sth",
+    ),
+    Mutant(
+        "aom-one-group",
+        "sb3_ertsq/common/tree_kernels.py",
+        "out[0] = (sums[0] / counts[0] + sums[1] / counts[1]) / 2.0",
+        "out[0] = sums[0] / counts[0]",
+        "eq. 7 averages one group's mean only",
+    ),
+    Mutant(
+        "mu-unscaled",
+        "sb3_ertsq/common/tree_kernels.py",
+        "mu_out[d] = leaf_stats[leaf, action, SUM_DELTA + d] / n * params[DELTA_SCALE + d]",
+        "mu_out[d] = leaf_stats[leaf, action, SUM_DELTA + d] / n",
+        "μ of eq. 14 left in grid cells",
+    ),
+    Mutant(
+        "eviction-adds",
+        "sb3_ertsq/common/tree_kernels.py",
+        "leaf_stats[leaf, action, SUM_DELTA + d] += sign * delta",
+        "leaf_stats[leaf, action, SUM_DELTA + d] += delta",
+        "an evicted sample's Δi is added to the sums instead of subtracted",
+    ),
+    # I_R
+    Mutant(
+        "ir-no-dedupe",
+        "sb3_ertsq/common/state_memory.py",
+        "        if row < 0 or _equal(rows[row], state):",
+        "        if row < 0:",
+        "I_R never finds a recorded state, so it stores duplicates",
+    ),
+    # planning from the tree (Algorithm 4)
+    Mutant(
+        "tree-no-model",
+        "sb3_ertsq/common/tree_planning.py",
+        "        tree_insert(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])",
+        "        pass",
+        "the tree model learns nothing",
+    ),
+    Mutant(
+        "tree-no-q-update",
+        "sb3_ertsq/common/tree_planning.py",
+        "    delta = q_update(a.q, s, action, reward, s_next, terminal, learning_rate, gamma)",
+        "    delta = 0.0",
+        "a planning step makes no Q update",
+    ),
+    Mutant(
+        "eq17-no-move",
+        "sb3_ertsq/common/tree_planning.py",
+        "        a.next_point[d] = min(max(point[d] + a.mu[d], a.grid_low[d]), a.grid_high[d])",
+        "        a.next_point[d] = point[d]",
+        "eq. 17 predicts i_{t+1} = i_t",
+    ),
+    Mutant(
+        "no-planning-counts",
+        "sb3_ertsq/common/tree_planning.py",
+        "    tree_count_planning(a.tree_node_int, leaf, action)",
+        "    pass",
+        "C_Node(i) and C_Node(i,a) of eq. 13 never counted",
+    ),
+    Mutant(
+        "no-real-delta-q",
+        "sb3_ertsq/common/kernels.py",
+        "        a.delta_q[a.cell[k], a.actions[k]] = delta",
+        "        pass",
+        "ΔQ of eq. 13 ignores the real updates",
+    ),
+    # eq. 13
+    Mutant(
+        "eq13-random-action",
+        "sb3_ertsq/common/action_selection.py",
+        "        score = action_score(delta_q[a], counts[row, first_col + a], log_count, lam, nu)",
+        "        score = 0.0",
+        "eq. 13 replaced by a uniformly random planning action",
+    ),
+    Mutant(
+        "eq13-lambda-swapped",
+        "sb3_ertsq/common/action_selection.py",
+        "    score = (1.0 - lam) * abs(delta_q)",
+        "    score = lam * abs(delta_q)",
+        "eq. 13 weighs |ΔQ| by λ instead of 1 - λ",
+    ),
+)
+
+
+def apply(mutant: Mutant, package_root: Path) -> None:
+    """Write ``mutant`` into the copy at ``package_root``; the original text must occur exactly once."""
+    target = package_root / mutant.path
+    source = target.read_text()
+    if source.count(mutant.original) != 1:
+        raise ValueError(f"{mutant.key}: {mutant.original!r} occurs {source.count(mutant.original)} times in {mutant.path}")
+    target.write_text(source.replace(mutant.original, mutant.mutated))
+
+
+def copy_repository(target: Path) -> Path:
+    """The package laid out for import from ``target`` (``sb3_ertsq/`` with ``envs/`` inside) and the hyperparameters."""
+    ignore = shutil.ignore_patterns("__pycache__")
+    shutil.copytree(ROOT / "sb3_ertsq", target / "sb3_ertsq", ignore=ignore)
+    shutil.copytree(ROOT / "envs", target / "sb3_ertsq" / "envs", ignore=ignore)
+    shutil.copytree(ROOT / "scripts", target / "scripts", ignore=ignore)
+    return target
+
+
+def run_tests(copy: Path, cache: Path, workers: int) -> tuple[bool, str]:
+    """Run the fast tests against the package in ``copy``; (passed, the first failing test or the summary line)."""
+    env = {**os.environ, "PYTHONPATH": str(copy), "SB3_ERTSQ_CACHE_DIR": str(cache)}
+    command = [
+        sys.executable, "-m", "pytest", str(ROOT / "tests"), "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow",
+        "--deselect", str(ROOT / "tests" / "test_golden_hashes.py"), "-o", "addopts=", "-n", str(workers),
+        "--rootdir", str(ROOT), "-c", str(ROOT / "pyproject.toml"),
+    ]  # fmt: skip
+    result = subprocess.run(command, cwd=copy, env=env, capture_output=True, text=True, timeout=3600)
+    lines = result.stdout.strip().splitlines()
+    failed = [line for line in lines if line.startswith(("FAILED", "ERROR"))]
+    return result.returncode == 0, (failed[0] if failed else (lines[-1] if lines else result.stderr[-500:]))
+
+
+def check(mutants: list[Mutant], workers: int, log: bool = True) -> list[tuple[Mutant, bool, str, float]]:
+    """Run the fast tests against each mutant; (mutant, killed, evidence, seconds) per mutant."""
+    results = []
+    with tempfile.TemporaryDirectory(prefix="sb3_ertsq-mutants-") as scratch:
+        for index, mutant in enumerate(mutants, start=1):
+            start = time.perf_counter()
+            copy = copy_repository(Path(scratch) / mutant.key)
+            apply(mutant, copy)
+            passed, evidence = run_tests(copy, Path(scratch) / "cache", workers)
+            seconds = time.perf_counter() - start
+            results.append((mutant, not passed, evidence, seconds))
+            shutil.rmtree(copy, ignore_errors=True)
+            if log:
+                verdict = "killed" if not passed else "SURVIVED"
+                print(f"[{index}/{len(mutants)}] {mutant.key}: {verdict} ({seconds:.0f} s) {evidence}", flush=True)
+    return results
+
+
+def report(results: list[tuple[Mutant, bool, str, float]], command: str) -> str:
+    killed = sum(1 for _, k, _, _ in results if k)
+    lines = [
+        "# Mutation check",
+        "",
+        f"`{command}` — {killed} of {len(results)} mutants killed by the fast tests (the golden hashes left out).",
+        "",
+        "| mutant | file | the mistake | verdict | first failing test |",
+        "|---|---|---|---|---|",
+    ]
+    for mutant, was_killed, evidence, _ in results:
+        test = evidence.removeprefix("FAILED ").split(" - ")[0].replace(str(ROOT) + "/", "")
+        verdict = "killed" if was_killed else "**survived**"
+        lines.append(f"| `{mutant.key}` | `{mutant.path}` | {mutant.what} | {verdict} | `{test}` |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="+", metavar="KEY", help="run only these mutants")
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--workers", type=int, default=2, help="pytest-xdist workers per test run")
+    parser.add_argument("--output", type=Path, help="also write the report (Markdown) here")
+    args = parser.parse_args(argv)
+    chosen = list(MUTANTS)
+    if args.only:
+        unknown = sorted(set(args.only) - {m.key for m in MUTANTS})
+        if unknown:
+            parser.error(f"unknown mutants {unknown}; --list shows them")
+        chosen = [m for m in MUTANTS if m.key in args.only]
+    if args.list:
+        for mutant in chosen:
+            print(f"{mutant.key:28s} {mutant.path}: {mutant.what}")
+        return 0
+    # the unmutated copy must pass, or a failure would say nothing about the mutants
+    baseline = check([Mutant("unmutated", "sb3_ertsq/version.py", "__version__", "__version__", "none")], args.workers)
+    if baseline[0][1]:
+        print(f"the unmutated package fails the fast tests: {baseline[0][2]}", file=sys.stderr)
+        return 2
+    results = check(chosen, args.workers)
+    text = report(results, " ".join(["python scripts/mutation_check.py", *(argv if argv is not None else sys.argv[1:])]))
+    print(text)
+    if args.output:
+        args.output.write_text(text)
+    return 0 if all(killed for _, killed, _, _ in results) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
