@@ -147,6 +147,11 @@ class NativeVecEnv(VecEnv, TransitionSource):
         self.__dict__.update(state)
         self._bind_views()
 
+    @property
+    def max_episode_steps(self) -> int:
+        """The time limit of every copy (episodes are truncated after this many steps)."""
+        return self._max_steps
+
     def _check_grid(self, grid: UniformGrid | None, state_space: gym.spaces.Box) -> UniformGrid:
         if grid is None:
             return UniformGrid(self.env_class.default_bins, state_space.low, state_space.high)

@@ -90,7 +90,7 @@ def test_bad_grids_are_refused():
         grid_for_space(gym.spaces.Discrete(3), 4)
     with pytest.raises(TypeError, match="Box"):
         DiscretizeObservation(gym.make("FrozenLake-v1"))
-    with pytest.raises(ValueError, match=">= 1"):
+    with pytest.raises(ValueError, match=r"in \[1, "):
         UniformGrid([0, 3], [0, 0], [1, 1])
     with pytest.raises(ValueError, match="2 dimensions"):
         UniformGrid([3, 3, 3], [0, 0], [1, 1])

@@ -5,7 +5,8 @@ save/load restores it bit-exactly as torch buffers, and another process can work
 Each component:
 
 - lists its arrays in ``ARRAY_NAMES``, in the argument order of its njit functions, each an attribute of the same name;
-- allocates fresh arrays from its constructor arguments, which :attr:`config` gives back;
+- allocates fresh arrays from its constructor arguments, which :attr:`config` gives back, and says beforehand how
+  many bytes they take (:meth:`array_bytes`, so that a too large model is refused before it is allocated);
 - returns its live arrays by name from :meth:`arrays` (``kernel(*component.arrays().values(), ...)``);
 - is rebuilt over given arrays by :meth:`from_arrays`, which checks names, shapes and dtypes and then the
   component's own invariants (:meth:`validate`, a ``ValueError`` naming what is broken).
@@ -36,6 +37,11 @@ class ModelComponent(ABC):
     @abstractmethod
     def config(self) -> dict[str, Any]:
         """The constructor arguments: ``type(c).from_arrays(c.arrays(), **c.config)`` rebuilds the component."""
+
+    @classmethod
+    @abstractmethod
+    def array_bytes(cls, **config: Any) -> int:
+        """The bytes the arrays of a component of this configuration take, computed without allocating them."""
 
     @abstractmethod
     def validate(self) -> None:

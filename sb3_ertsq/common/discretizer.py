@@ -9,6 +9,7 @@ pair as well. Cells are numbered row-major, first dimension most significant, as
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -19,6 +20,8 @@ from gymnasium import spaces
 
 STATE_KEY = "state"
 CELL_KEY = "cell"
+# The most cells a grid may have (2**40: a Q-table of 8 TB with one action)
+MAX_CELLS = 2**40
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -68,7 +71,11 @@ class UniformGrid:
         self.low = low_arr
         self.high = high_arr
         self.bins = normalize_bins(bins, low_arr.size)
-        self.n_cells = int(np.prod(self.bins))
+        # Python ints: the product of large bins overflows int64 silently
+        n_cells = math.prod(int(b) for b in self.bins)
+        if n_cells > MAX_CELLS:
+            raise ValueError(f"bins {self.bins.tolist()} give {n_cells} cells, more than any table can hold ({MAX_CELLS})")
+        self.n_cells = n_cells
         # Cell widths, used to express state variations Δi in grid cells (see docs/paper-notes.md).
         self.cell_width = (self.high - self.low) / self.bins
 
@@ -109,6 +116,8 @@ def normalize_bins(bins: int | Sequence[int] | np.ndarray, n_dims: int) -> np.nd
     if isinstance(bins, (bool, np.bool_)):
         raise TypeError(f"bins must be an int or a sequence of ints, got {bins!r}")
     if isinstance(bins, (int, np.integer)):
+        if not 1 <= int(bins) <= MAX_CELLS:
+            raise ValueError(f"bins must be in [1, {MAX_CELLS}], got {bins!r}")
         arr = np.full(n_dims, int(bins), dtype=np.int64)
     else:
         try:
@@ -119,6 +128,8 @@ def normalize_bins(bins: int | Sequence[int] | np.ndarray, n_dims: int) -> np.nd
             raise TypeError(f"bins must contain ints, got {bins!r}")
         if len(values) != n_dims:
             raise ValueError(f"bins has {len(values)} entries but the observation has {n_dims} dimensions")
+        if not all(1 <= int(b) <= MAX_CELLS for b in values):
+            raise ValueError(f"every bins entry must be in [1, {MAX_CELLS}], got {list(values)}")
         arr = np.asarray(values, dtype=np.int64)
     if np.any(arr < 1):
         raise ValueError(f"every bins entry must be >= 1, got {arr.tolist()}")

@@ -164,6 +164,11 @@ class DynaModel(ModelComponent):
         self.states = np.full(n_cells + 1, -1, dtype=np.int64)
         self.states[0] = 0
 
+    @classmethod
+    def array_bytes(cls, **config: Any) -> int:
+        s, a = int(config["n_cells"]), int(config["n_actions"])
+        return 8 * (s * a * 2 + s * a + s * (a + 1) + s + 1)
+
     @property
     def config(self) -> dict[str, Any]:
         return {"n_cells": self.n_cells, "n_actions": self.n_actions}

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -66,6 +67,11 @@ class VecDiscretizeObservation(VecEnvWrapper):
 def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
     if not isinstance(action_space, spaces.Discrete):
         raise TypeError(f"tabular algorithms need a Discrete action space, got {action_space}")
+    if int(action_space.start) != 0:
+        raise ValueError(
+            f"tabular algorithms need a Discrete action space starting at 0 (its actions are Q-table columns), got "
+            f"{action_space}; wrap the env in an ActionWrapper that adds {int(action_space.start)}"
+        )
     if not (isinstance(observation_space, spaces.Box) or is_discretized_space(observation_space)):
         raise TypeError(
             "tabular algorithms need a flat Box observation space (or one already discretized by DiscretizeObservation), "
@@ -75,19 +81,20 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
 
 def _declared_bins(env: gym.Env | VecEnv) -> Any:
     """The grid an env recommends through a ``default_bins`` attribute, if any."""
+    if isinstance(env, VecEnv):
+        # has_attr first: SB3's SubprocVecEnv worker dies on a get_attr of a missing attribute
+        return env.get_attr("default_bins", indices=[0])[0] if env.has_attr("default_bins") else None
     try:
-        if isinstance(env, VecEnv):
-            return env.get_attr("default_bins", indices=[0])[0]
         return env.get_wrapper_attr("default_bins")
     except AttributeError:
         return None
 
 
 def _vec_env_grid(venv: VecEnv) -> UniformGrid | None:
-    try:
+    """The grid a discretized VecEnv uses: its own attribute (our wrappers, the native VecEnv) or its envs'."""
+    grid = getattr(venv, "grid", None)
+    if grid is None and venv.has_attr("grid"):
         grid = venv.get_attr("grid", indices=[0])[0]
-    except AttributeError:
-        grid = getattr(venv, "grid", None)
     return grid if isinstance(grid, UniformGrid) else None
 
 
@@ -178,8 +185,71 @@ def describe_env(venv: VecEnv | None) -> str:
         env_id = spec.id if spec is not None else type(inner.envs[0].unwrapped).__name__
     if env_id is None and isinstance(inner, VecEnv) and not isinstance(inner, DummyVecEnv):
         try:
-            spec = inner.get_attr("spec", indices=[0])[0]
+            spec = inner.get_attr("spec", indices=[0])[0] if inner.has_attr("spec") else None
             env_id = getattr(spec, "id", None)
         except (AttributeError, EOFError, OSError):
             env_id = None
     return str(env_id or type(inner).__name__)
+
+
+def max_episode_steps(venv: VecEnv | None) -> int | None:
+    """The env's time limit (steps per episode), or None when it has none or it cannot be read."""
+    inner: Any = venv
+    while isinstance(inner, VecEnvWrapper):
+        inner = inner.venv
+    limit = getattr(inner, "max_episode_steps", None)
+    if limit is None and isinstance(inner, DummyVecEnv):
+        spec = inner.envs[0].spec
+        limit = spec.max_episode_steps if spec is not None else None
+    if limit is None and isinstance(inner, VecEnv) and not isinstance(inner, DummyVecEnv):
+        try:
+            spec = inner.get_attr("spec", indices=[0])[0] if inner.has_attr("spec") else None
+        except (AttributeError, EOFError, OSError):
+            spec = None
+        limit = getattr(spec, "max_episode_steps", None)
+    return int(limit) if isinstance(limit, (int, np.integer)) and limit > 0 else None
+
+
+class VecEnvWorkerError(RuntimeError):
+    """A worker process of a ``SubprocVecEnv`` died; the VecEnv has been shut down (its ``close()`` returns at once)."""
+
+
+# What SB3's SubprocVecEnv raises when a worker process is gone
+DEAD_WORKER_ERRORS = (EOFError, BrokenPipeError, ConnectionResetError)
+# How long the workers get to exit once their pipes are closed
+WORKER_EXIT_SECONDS = 3.0
+
+
+def dead_worker_error(venv: VecEnv, error: BaseException) -> VecEnvWorkerError:
+    """The error naming the dead workers of ``venv`` (SB3's SubprocVecEnv), after shutting it down without hanging.
+
+    SB3's ``close()`` waits on every worker while a step is pending, forever when one is dead: the pending state is
+    dropped, the pipes closed and the remaining workers terminated, so that a later ``close()`` returns at once.
+    """
+    inner: Any = venv
+    while isinstance(inner, VecEnvWrapper):
+        inner = inner.venv
+    processes = list(getattr(inner, "processes", []))
+    # with the pipes closed, healthy workers leave their loop (exit code 0); a worker that failed exits with 1
+    for remote in getattr(inner, "remotes", []):
+        remote.close()
+    deadline = time.monotonic() + WORKER_EXIT_SECONDS
+    for process in processes:
+        process.join(timeout=max(deadline - time.monotonic(), 0.01))
+        if process.is_alive():
+            process.terminate()
+            process.join(timeout=1.0)
+    dead = [(k, p.pid, p.exitcode) for k, p in enumerate(processes) if p.exitcode not in (0, None, -15)]
+    if hasattr(inner, "waiting"):
+        inner.waiting = False
+        inner.closed = True
+    if dead:
+        named = ", ".join(f"worker {k} (pid {pid}, exit code {code})" for k, pid, code in dead)
+        return VecEnvWorkerError(
+            f"{describe_env(venv)}: {named} of the {type(inner).__name__} died while stepping (a worker prints its "
+            f"error on stderr; this process saw {type(error).__name__}); the VecEnv is closed"
+        )
+    return VecEnvWorkerError(
+        f"{describe_env(venv)}: lost the connection to the workers of the {type(inner).__name__} "
+        f"({type(error).__name__}: {error}); the VecEnv is closed"
+    )

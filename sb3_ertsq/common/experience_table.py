@@ -241,6 +241,11 @@ class ExperienceTable(ModelComponent):
         self.counters = np.zeros(N_COUNTERS, dtype=np.int64)
         self.counters[CTR_RULE] = REPLACEMENT_RULES.index(replacement)
 
+    @classmethod
+    def array_bytes(cls, **config: Any) -> int:
+        capacity = int(config["buffer_size"])
+        return 8 * (capacity * (N_COLUMNS + 2) + N_COUNTERS)
+
     @property
     def config(self) -> dict[str, Any]:
         return {

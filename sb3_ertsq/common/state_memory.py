@@ -193,6 +193,11 @@ class StateMemory(ModelComponent):
         self.table = np.full(_table_size(self.capacity), -1, dtype=np.int64)
         self.meta = np.zeros(META_SIZE, dtype=np.int64)
 
+    @classmethod
+    def array_bytes(cls, **config: Any) -> int:
+        capacity, n_dims = int(config["capacity"]), int(config["n_dims"])
+        return 8 * (capacity * n_dims + _table_size(capacity) + META_SIZE)
+
     @property
     def config(self) -> dict[str, Any]:
         return {"n_dims": self.n_dims, "capacity": self.capacity}

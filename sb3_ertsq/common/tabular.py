@@ -9,6 +9,7 @@ model and planning by contributing arrays and one compiled per-step kernel (see 
 from __future__ import annotations
 
 import io
+import os
 import pathlib
 import sys
 import time
@@ -29,9 +30,10 @@ from sb3_ertsq.common import persistence
 from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.default_callbacks import attach_default_callbacks
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid
-from sb3_ertsq.common.env_util import Bounds, describe_env, make_discretized_vec_env
+from sb3_ertsq.common.env_util import Bounds, describe_env, make_discretized_vec_env, max_episode_steps
 from sb3_ertsq.common.faults import DESCRIPTIONS, NonFiniteValueError
 from sb3_ertsq.common.files import atomic_write
+from sb3_ertsq.common.interrupts import DeferredInterrupt
 from sb3_ertsq.common.kernel_arrays import bind_kernel, make_kernel_arrays
 from sb3_ertsq.common.kernels import (
     N_STATS,
@@ -49,6 +51,19 @@ from sb3_ertsq.common.validation import check_int, check_real, check_seed
 
 SelfTabularAlgorithm = TypeVar("SelfTabularAlgorithm", bound="TabularAlgorithm")
 ComponentT = TypeVar("ComponentT", bound=ModelComponent)
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes (None where it cannot be read)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+# learn() without total_timesteps: this many episodes at the env's time limit, or this many steps without one
+EPISODES_IN_DEFAULT_BUDGET = 100
+DEFAULT_BUDGET_WITHOUT_TIME_LIMIT = 100_000
 
 
 class TabularAlgorithm(BaseAlgorithm):
@@ -159,6 +174,8 @@ class TabularAlgorithm(BaseAlgorithm):
     def _setup_model(self) -> None:
         if not hasattr(self, "_grid_bins"):
             raise ValueError(f"{type(self).__name__} needs an env to size its tables (pass env=...)")
+        specs = self._component_specs()
+        self._check_memory(specs)
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(  # type: ignore[assignment]
@@ -174,22 +191,48 @@ class TabularAlgorithm(BaseAlgorithm):
         self.learner_state.add("rng_state", seed_state(self.seed))
         self.learner_state.add("stats", np.zeros(N_STATS))
         self._components: dict[str, ModelComponent] = {}
-        for prefix, component in self._make_components().items():
-            for name, array in component.arrays().items():
+        for prefix, (kind, config) in specs.items():
+            for name, array in kind(**config).arrays().items():
                 self.learner_state.add(f"{prefix}_{name}", array)
             # the algorithm's view of the component: the same object over the live buffers, validated at load
-            live = {name: self._array(f"{prefix}_{name}") for name in component.ARRAY_NAMES}
-            self._components[prefix] = type(component).from_arrays(live, copy=False, validate=False, **component.config)
+            live = {name: self._array(f"{prefix}_{name}") for name in kind.ARRAY_NAMES}
+            self._components[prefix] = kind.from_arrays(live, copy=False, validate=False, **config)
         self._setup_learner_state()
         self._transient_reset()
         self._predict_rng = np.random.default_rng(self.seed)
 
-    def _make_components(self) -> dict[str, ModelComponent]:
-        """The subclass's fresh model components by buffer prefix (their arrays become ``<prefix>_<name>`` buffers)."""
+    def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
+        """The subclass's model components by buffer prefix: (class, constructor arguments); their arrays become the
+        buffers ``<prefix>_<name>``."""
         return {}
 
     def _setup_learner_state(self) -> None:
         """Register the subclass's other learned arrays on ``self.learner_state``."""
+
+    def _component_labels(self) -> dict[str, str]:
+        """How the memory check names each component: by the constructor arguments that size it."""
+        return {}
+
+    def _other_array_bytes(self) -> dict[str, int]:
+        """Bytes of the learned arrays outside the components (by what they are), for the memory check."""
+        return {}
+
+    def _check_memory(self, specs: dict[str, tuple[type[ModelComponent], dict[str, Any]]]) -> None:
+        """Refuse, before allocating anything, a model whose arrays would not fit in this machine's memory."""
+        needs = {f"the Q-table ({self.grid.n_cells} cells of bins {self._grid_bins} x {self.n_actions} actions)": (
+            8 * self.grid.n_cells * self.n_actions
+        )}  # fmt: skip
+        labels = self._component_labels()
+        for prefix, (kind, config) in specs.items():
+            needs[labels.get(prefix, f"the {kind.description}")] = kind.array_bytes(**config)
+        needs.update(self._other_array_bytes())
+        total, available = sum(needs.values()), physical_memory()
+        if available is not None and total > available:
+            parts = "; ".join(f"{what}: {size / 1e9:.3g} GB" for what, size in sorted(needs.items(), key=lambda kv: -kv[1]))
+            raise ValueError(
+                f"{type(self).__name__} needs {total / 1e9:.3g} GB for its arrays but this machine has "
+                f"{available / 1e9:.3g} GB: {parts}"
+            )
 
     def _component(self, prefix: str, kind: type[ComponentT]) -> ComponentT:
         component = self._components[prefix]
@@ -258,7 +301,7 @@ class TabularAlgorithm(BaseAlgorithm):
     # ------------------------------------------------------------------ learning
     def learn(
         self: SelfTabularAlgorithm,
-        total_timesteps: int,
+        total_timesteps: int | None = None,
         callback: MaybeCallback = None,
         log_interval: int | None = 4,
         tb_log_name: str | None = None,
@@ -267,25 +310,40 @@ class TabularAlgorithm(BaseAlgorithm):
     ) -> SelfTabularAlgorithm:
         """Learn for ``total_timesteps`` env steps (summed over env copies); ``callback`` runs on every VecEnv step.
 
-        :param total_timesteps: the number of env steps to learn for
+        Ctrl-C stops learning at the end of the step under way (a second Ctrl-C at once) and raises
+        ``KeyboardInterrupt``; the model stays consistent with its env, so ``learn()`` can go on from there.
+
+        :param total_timesteps: the number of env steps to learn for; None: :meth:`default_total_timesteps`
         :param callback: an SB3 callback, a list of them, or None
-        :param log_interval: dump the logs every ``log_interval`` episodes (None: never)
+        :param log_interval: dump the logs every ``log_interval`` episodes (>= 1; None: never)
         :param tb_log_name: the TensorBoard run name (default: the algorithm's class name)
         :param reset_num_timesteps: start the step counter (and the env) afresh
         :param progress_bar: show a tqdm/rich progress bar
         """
         if self.env is None:
             raise ValueError(f"{type(self).__name__} has no env: pass one at construction, to load(), or set_env()")
-        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, (int, np.integer)) or total_timesteps < 0:
-            raise ValueError(f"total_timesteps must be a non-negative int, got {total_timesteps!r}")
+        budget_note = None
+        if total_timesteps is None:
+            total_timesteps, rule = self.default_total_timesteps()
+            budget_note = f"{type(self).__name__}.learn(): no total_timesteps given; learning for {total_timesteps} ({rule})"
+        total_timesteps = check_int("total_timesteps", total_timesteps, 0)
+        if log_interval is not None:
+            log_interval = check_int("log_interval", log_interval, 1)
         total_timesteps, callback = self._setup_learn(
-            int(total_timesteps), callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+            total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
+        if budget_note is not None:
+            self.logger.info(budget_note)
         callback.on_training_start(locals(), globals())
         source = self._transition_source()
         assert isinstance(self._last_obs, dict)
         state = np.array(self._last_obs[STATE_KEY], dtype=np.float64).reshape(source.n_envs, source.n_dims)
         cell = np.array(self._last_obs[CELL_KEY], dtype=np.int64).reshape(source.n_envs)
+        if not np.all(np.isfinite(state)):
+            raise NonFiniteValueError(
+                f"{describe_env(self.env)}: the observation to act from is not finite ({state.tolist()}); "
+                "learn() with reset_num_timesteps=True resets the env"
+            )
         actions = np.zeros(source.n_envs, dtype=np.int64)
         epsilon_greedy(self.policy.q_table, cell, self.exploration_rate, self._array("rng_state"), actions)
         learn_step = self._bind_kernel(source, state, cell, actions)
@@ -301,10 +359,31 @@ class TabularAlgorithm(BaseAlgorithm):
                 "log_interval": log_interval,
             }
         )
-        self._learn_loop(total_timesteps, source, learn_step, actions, callback, log_interval)
-        self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}
+        steps_before = self.num_timesteps
+        with DeferredInterrupt() as interrupt:
+            try:
+                self._learn_loop(total_timesteps, source, learn_step, actions, callback, log_interval, interrupt.pending)
+            finally:
+                # the observation to act from next is the env's current one, however the loop ended
+                if self.num_timesteps != steps_before:
+                    state[:], cell[:] = source.reset_state, source.reset_cell
+                self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}
         callback.on_training_end()
+        if interrupt.pending[0]:
+            raise KeyboardInterrupt
         return self
+
+    def default_total_timesteps(self) -> tuple[int, str]:
+        """The budget of ``learn()`` called without one, and the rule that gave it.
+
+        100 episodes at the env's time limit (the built-in envs: 200,000 steps for the mountain car, 500,000 for
+        the maze, where the paper's settings of every method reach the paper's threshold within 16-75 episodes);
+        100,000 steps for an env without a time limit.
+        """
+        limit = max_episode_steps(self.env)
+        if limit is None:
+            return DEFAULT_BUDGET_WITHOUT_TIME_LIMIT, "the env has no time limit: 100,000 steps"
+        return EPISODES_IN_DEFAULT_BUDGET * limit, f"{EPISODES_IN_DEFAULT_BUDGET} episodes at the env's time limit of {limit}"
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         """SB3's callback set-up, plus the default logging callbacks (sb3_ertsq.common.default_callbacks)."""
@@ -318,6 +397,7 @@ class TabularAlgorithm(BaseAlgorithm):
         actions: np.ndarray,
         callback: BaseCallback,
         log_interval: int | None,
+        interrupted: list[bool],
     ) -> None:
         # The hot loop: one env step, one compiled learning step, one callback call per VecEnv step.
         n_envs = source.n_envs
@@ -335,7 +415,7 @@ class TabularAlgorithm(BaseAlgorithm):
                 callback.update_locals({"infos": infos})
             if n_done:
                 self._on_episodes_end(source, n_done, log_interval)
-            if not on_step():
+            if not on_step() or interrupted[0]:
                 break
 
     def _raise_fault(self, fault: int, source: TransitionSource) -> None:

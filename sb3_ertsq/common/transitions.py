@@ -19,6 +19,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY
+from sb3_ertsq.common.env_util import DEAD_WORKER_ERRORS, dead_worker_error
 
 
 class TransitionSource(ABC):
@@ -70,7 +71,10 @@ class VecEnvTransitions(TransitionSource):
         self._allocate(venv.num_envs, int(np.prod(state_space.shape)))
 
     def step_transitions(self, actions: np.ndarray) -> int:
-        observation, rewards, dones, infos = self.venv.step(actions)
+        try:
+            observation, rewards, dones, infos = self.venv.step(actions)
+        except DEAD_WORKER_ERRORS as error:
+            raise dead_worker_error(self.venv, error) from error
         obs: dict[str, np.ndarray] = observation  # type: ignore[assignment]
         self.reset_state[:] = obs[STATE_KEY].reshape(self.n_envs, self.n_dims)
         self.reset_cell[:] = obs[CELL_KEY].reshape(self.n_envs)

@@ -164,6 +164,13 @@ class TreeModel(ModelComponent):
         self.meta[N_LEAVES] = 1
         self.meta[SPLIT_RULE] = SPLIT_RULES[self.split_rule]
 
+    @classmethod
+    def array_bytes(cls, **config: Any) -> int:
+        d, a, m = int(config["n_dims"]), int(config["n_actions"]), int(config.get("memory", 50_000))
+        p = 2 * int(config.get("max_leaves", 4096)) - 1
+        per_node = (PLAN_COUNT_A + 3 * a) + (1 + 2 * d) + a * (4 + 2 * d)
+        return 8 * (p * per_node + m * (4 + 2 + 2 * d) + META_SIZE + 3 + d)
+
     def _expected_params(self) -> np.ndarray:
         thresholds = [self.sample_threshold, self.state_variance_threshold, self.reward_variance_threshold]
         return np.concatenate([thresholds, self.delta_scale]).astype(np.float64)

@@ -34,7 +34,7 @@ from sb3_ertsq.common.tree_kernels import (
 )
 from sb3_ertsq.common.tree_layout import SPLIT_RULES
 from sb3_ertsq.common.tree_model import TreeModel
-from sb3_ertsq.common.validation import check_choice, check_int, check_real
+from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_choice, check_int, check_real
 
 
 @structref.register
@@ -138,7 +138,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
     :param learning_rate: β, in (0, 1]
     :param gamma: γ, in [0, 1]
     :param exploration_rate: ε, in [0, 1]
-    :param planning_steps: T (the paper's planning number N), planning updates per real step (>= 0)
+    :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared (Δi is measured in cells of discrete(·))
     :param reward_variance_threshold: σ²_rth of condition 3
@@ -186,7 +186,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        self.planning_steps = check_int("planning_steps", planning_steps, 0)
+        self.planning_steps = check_int("planning_steps", planning_steps, 0, MAX_PLANNING_STEPS)
         self.sample_threshold = check_int("sample_threshold", sample_threshold, 0)
         self.state_variance_threshold = check_real(
             "state_variance_threshold", state_variance_threshold, 0.0, np.inf, high_open=True
@@ -233,10 +233,23 @@ class TreeModelAlgorithm(TabularAlgorithm):
             "max_leaves": self.max_leaves,
         }
 
-    def _make_components(self) -> dict[str, ModelComponent]:
+    def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
         return {
-            "tree": TreeModel(**self._tree_config()),
-            "recorded_states": StateMemory(self.grid.n_dims, self.state_memory),
+            "tree": (TreeModel, self._tree_config()),
+            "recorded_states": (StateMemory, {"n_dims": self.grid.n_dims, "capacity": self.state_memory}),
+        }
+
+    def _component_labels(self) -> dict[str, str]:
+        return {
+            "tree": f"the tree model (max_leaves={self.max_leaves}, model_memory={self.model_memory})",
+            "recorded_states": f"I_R (state_memory={self.state_memory})",
+        }
+
+    def _other_array_bytes(self) -> dict[str, int]:
+        cells = self.grid.n_cells * self.n_actions
+        return {
+            "ΔQ of eq. 13 (one per Q-table entry)": 8 * cells,
+            f"I_R's leaf cache (state_memory={self.state_memory})": 8 * self.state_memory,
         }
 
     def _setup_learner_state(self) -> None:

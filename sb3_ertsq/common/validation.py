@@ -62,3 +62,7 @@ def check_seed(seed: Any) -> int | None:
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
         raise TypeError(f"seed must be an int or None, got {seed!r}")
     return int(seed)
+
+
+# The most planning (or replay) updates per real step: far above the paper's 5-15, below what would stall learn().
+MAX_PLANNING_STEPS = 100_000

@@ -24,7 +24,7 @@ from sb3_ertsq.common.kernels import (
 )
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.validation import check_int
+from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_int
 
 
 @structref.register
@@ -94,7 +94,7 @@ class DynaQ(TabularAlgorithm):
     :param learning_rate: β, in (0, 1]
     :param gamma: γ, in [0, 1]
     :param exploration_rate: ε, in [0, 1]
-    :param planning_steps: N, planning updates per real step (>= 0)
+    :param planning_steps: N, planning updates per real step, in [0, 100000]
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -128,7 +128,7 @@ class DynaQ(TabularAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        self.planning_steps = check_int("planning_steps", planning_steps, 0)
+        self.planning_steps = check_int("planning_steps", planning_steps, 0, MAX_PLANNING_STEPS)
         super().__init__(
             policy,
             env,
@@ -147,8 +147,11 @@ class DynaQ(TabularAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _make_components(self) -> dict[str, ModelComponent]:
-        return {"model": DynaModel(self.grid.n_cells, self.n_actions)}
+    def _component_labels(self) -> dict[str, str]:
+        return {"model": f"the Dyna model (one entry per Q-table entry, {self.grid.n_cells} cells)"}
+
+    def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
+        return {"model": (DynaModel, {"n_cells": self.grid.n_cells, "n_actions": self.n_actions})}
 
     @property
     def dyna_model(self) -> DynaModel:

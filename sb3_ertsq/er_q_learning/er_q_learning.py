@@ -24,7 +24,7 @@ from sb3_ertsq.common.kernels import (
 )
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.validation import check_choice, check_int
+from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_choice, check_int
 
 
 @structref.register
@@ -87,7 +87,7 @@ class ERQLearning(TabularAlgorithm):
     :param learning_rate: β, in (0, 1]
     :param gamma: γ, in [0, 1]
     :param exploration_rate: ε, in [0, 1]
-    :param planning_steps: N, replayed updates per real step (>= 0)
+    :param planning_steps: N, replayed updates per real step, in [0, 100000]
     :param buffer_size: the number of experiences the table keeps (>= 1)
     :param replacement: ``"time"`` (drop the oldest) or ``"reward"`` (drop the lowest reward)
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
@@ -125,7 +125,7 @@ class ERQLearning(TabularAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        self.planning_steps = check_int("planning_steps", planning_steps, 0)
+        self.planning_steps = check_int("planning_steps", planning_steps, 0, MAX_PLANNING_STEPS)
         self.buffer_size = check_int("buffer_size", buffer_size, 1)
         self.replacement = check_choice("replacement", replacement, REPLACEMENT_RULES)
         super().__init__(
@@ -146,8 +146,12 @@ class ERQLearning(TabularAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _make_components(self) -> dict[str, ModelComponent]:
-        return {"table": ExperienceTable(self.buffer_size, self.replacement, self.grid.n_cells, self.n_actions)}
+    def _component_labels(self) -> dict[str, str]:
+        return {"table": f"the experience table (buffer_size={self.buffer_size})"}
+
+    def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
+        config = {"buffer_size": self.buffer_size, "replacement": self.replacement}
+        return {"table": (ExperienceTable, {**config, "n_cells": self.grid.n_cells, "n_actions": self.n_actions})}
 
     @property
     def experience_table(self) -> ExperienceTable:

@@ -73,7 +73,7 @@ class ERTSQ(TreeModelAlgorithm):
     :param learning_rate: β, in (0, 1]
     :param gamma: γ, in [0, 1]
     :param exploration_rate: ε, in [0, 1]
-    :param planning_steps: T (the paper's planning number N), planning updates per real step (>= 0)
+    :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared
     :param reward_variance_threshold: σ²_rth of condition 3
