@@ -22,6 +22,7 @@ import time
 import warnings
 from collections.abc import Sequence
 from itertools import islice
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -388,6 +389,30 @@ class EpisodesToThresholdCallback(BaseCallback):
         return True
 
 
+class ModelCheckpointCallback(PeriodicCallback):
+    """Saves the model to one file every ``freq`` calls (atomically, replacing the previous checkpoint).
+
+    Unlike SB3's ``CheckpointCallback`` (one new file per checkpoint, a test on every call), this keeps one file, the
+    latest state: a crash or a kill loses at most ``freq`` calls of learning.
+
+    :param path: the checkpoint file
+    :param freq: save every ``freq`` calls (one call per ``env.step()``, i.e. ``n_envs`` timesteps)
+    :param verbose: 0 silent, 1 a line per checkpoint
+    """
+
+    def __init__(self, path: str | Path, freq: int, verbose: int = 0) -> None:
+        super().__init__(freq=freq, verbose=verbose)
+        self.path = Path(path)
+        self.saved_at: int | None = None
+
+    def _on_step(self) -> bool:
+        self.model.save(self.path)
+        self.saved_at = self.num_timesteps
+        if self.verbose >= 1:
+            print(f"checkpoint: {self.path} at {self.num_timesteps} timesteps")
+        return True
+
+
 class PeriodicProgressBarCallback(ProgressBarCallback):
     """SB3's progress bar (tqdm + rich), advanced every ``freq`` calls instead of every call.
 
@@ -464,6 +489,7 @@ __all__ = [
     "HParamCallback",
     "LearnerStatsCallback",
     "LoggingCallbackList",
+    "ModelCheckpointCallback",
     "PeriodicCallback",
     "PeriodicProgressBarCallback",
     "TreePartitionImageCallback",

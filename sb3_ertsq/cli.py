@@ -12,10 +12,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import math
 import os
 import shlex
+import signal
 import sys
 import tempfile
+import threading
 import time
 import types
 import typing
@@ -30,8 +33,10 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from sb3_ertsq.callbacks import EpisodesToThresholdCallback, algorithm_hyperparameters
+from sb3_ertsq.callbacks import EpisodesToThresholdCallback, ModelCheckpointCallback, algorithm_hyperparameters
 from sb3_ertsq.common.default_callbacks import DefaultLoggingCallbacks
+from sb3_ertsq.common.files import atomic_write
+from sb3_ertsq.common.validation import check_int
 from sb3_ertsq.experiment.hyperparams import (
     default_hyperparams_file,
     load_hyperparams,
@@ -79,6 +84,7 @@ class TrainArgs:
     tensorboard_log: str | None = _arg(None, "the TensorBoard log folder, e.g. runs (default: no TensorBoard)")
     eval_freq: int = _arg(0, "evaluate on a separate env every this many timesteps (0: never)")
     eval_episodes: int = _arg(5, "episodes per evaluation")
+    checkpoint_freq: int = _arg(100_000, "save the model to <save-path>.checkpoint.zip every this many timesteps (0: never)")
     save_path: str | None = _arg(
         None, "the model goes to <save-path>.zip, the configuration to <save-path>.config.yml (default: models/<run-name>)"
     )
@@ -223,15 +229,7 @@ def _plain(value: Any) -> Any:
 
 def write_config(path: Path, config: dict[str, Any]) -> None:
     """Write ``config`` as YAML atomically (a temporary file beside it, then renamed over it)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            yaml.safe_dump(_plain(config), handle, sort_keys=False)
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda handle: yaml.safe_dump(_plain(config), handle, sort_keys=False), text=True)
 
 
 def save_base(save_path: str | None, run_name: str) -> Path:
@@ -240,9 +238,69 @@ def save_base(save_path: str | None, run_name: str) -> Path:
     return base.with_suffix("") if base.suffix == ".zip" else base
 
 
+def check_writable(path: Path, what: str) -> None:
+    """Refuse, before training, a file path that cannot be written (a folder, or a read-only place)."""
+    if path.is_dir():
+        raise CLIError(f"{what}: {path} is a directory; give a file path")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise CLIError(f"{what}: cannot create the folder {path.parent}: {error}") from error
+    if not os.access(path.parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise CLIError(f"{what}: {path} is not writable")
+
+
+def fallback_paths(name: str) -> list[Path]:
+    """Where a model goes when its save path fails at the end of training: the working folder, then the temp folder."""
+    return [Path.cwd() / name, Path(tempfile.gettempdir()) / name]
+
+
+def save_with_fallback(model: Any, path: Path) -> tuple[Path, str | None]:
+    """Save ``model`` at ``path``, else at the first :func:`fallback_paths` that works; (where, the error or None)."""
+    try:
+        model.save(path)
+        return path, None
+    except OSError as error:
+        for fallback in fallback_paths(path.name):
+            try:
+                model.save(fallback)
+            except OSError:
+                continue
+            print(f"error: could not save {path} ({error}); the model is saved at {fallback}", file=sys.stderr)
+            return fallback, f"{type(error).__name__}: {error}"
+        raise
+
+
 # ---------------------------------------------------------------------------------------------- training
+@dataclasses.dataclass
+class RunPlan:
+    """What a training run will do, every input checked."""
+
+    cls: type
+    hyperparams_file: Path | None
+    hyperparams: dict[str, Any]
+    total_timesteps: int
+    n_envs: int
+    env_kwargs: dict[str, Any] | None
+    run_name: str
+    base: Path
+    threshold: float | None
+
+    @property
+    def model_path(self) -> Path:
+        return self.base.with_name(self.base.name + ".zip")
+
+    @property
+    def config_path(self) -> Path:
+        return self.base.with_name(self.base.name + ".config.yml")
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.base.with_name(self.base.name + ".checkpoint.zip")
+
+
 def _check_args(args: TrainArgs) -> None:
-    for name in ("eval_freq",):
+    for name in ("eval_freq", "checkpoint_freq"):
         if getattr(args, name) < 0:
             raise CLIError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(args, name)}")
     for name in ("eval_episodes", "log_interval", "stats_freq", "image_freq", "threshold_window"):
@@ -250,69 +308,86 @@ def _check_args(args: TrainArgs) -> None:
             raise CLIError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.total_timesteps is not None and args.total_timesteps < 0:
         raise CLIError(f"--total-timesteps must be >= 0, got {args.total_timesteps}")
+    threshold = args.episode_length_threshold
+    if threshold is not None and not (math.isfinite(threshold) and threshold >= 0):
+        raise CLIError(f"--episode-length-threshold must be a finite number >= 0 (0: off), got {threshold}")
 
 
-def train(args: TrainArgs, command: str | None = None) -> Any:
-    """Train as ``sb3-ertsq train`` does, save the model and its configuration, and return the model.
+def _hyperparams_file(args: TrainArgs) -> Path | None:
+    if args.hyperparams is None:
+        return default_hyperparams_file(args.algo)
+    path = Path(args.hyperparams)
+    if not path.is_file():
+        raise CLIError(f"no hyperparameter file at {args.hyperparams}")
+    return path
 
-    :param args: the parsed arguments
-    :param command: the command line, for the saved configuration
-    :return: the trained model
-    """
+
+def plan_run(args: TrainArgs) -> RunPlan:
+    """Check every argument and hyperparameter of ``args``; :class:`CLIError` names the first bad one."""
     _check_args(args)
     cls = algorithm_class(args.algo)
     check_env_id(args.env)
-    if args.hyperparams is not None:
-        path: Path | None = Path(args.hyperparams)
-        if not path.is_file():  # type: ignore[union-attr]
-            raise CLIError(f"no hyperparameter file at {args.hyperparams}")
-    else:
-        path = default_hyperparams_file(args.algo)
+    path = _hyperparams_file(args)
     entry, notice = load_hyperparams(path, args.env)
     if notice:
         print(f"notice: {notice}", file=sys.stderr)
     hyperparams = resolve_hyperparams(cls, entry, parse_overrides(args.params or []))
     n_timesteps = hyperparams.pop("n_timesteps", None)
-    total_timesteps = args.total_timesteps if args.total_timesteps is not None else n_timesteps
-    if total_timesteps is None:
-        raise CLIError(f"no total timesteps: pass --total-timesteps (the hyperparameters of {args.env} have no n_timesteps)")
-    if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, int) or total_timesteps < 0:
-        raise CLIError(f"n_timesteps must be a non-negative int, got {total_timesteps!r}")
     yaml_n_envs = hyperparams.pop("n_envs", None)
-    n_envs = args.n_envs if args.n_envs is not None else (yaml_n_envs or 1)
     env_kwargs = hyperparams.pop("env_kwargs", None)
-    run_name = args.run_name or f"{args.env}__{args.algo}__{args.seed}__{int(time.time())}"
-    base = save_base(args.save_path, run_name)
-    model_path, config_path = base.with_name(base.name + ".zip"), base.with_name(base.name + ".config.yml")
-
-    env = make_training_env(args.env, int(n_envs), args.seed, hyperparams, env_kwargs)
     try:
-        model = cls(env=env, seed=args.seed, tensorboard_log=args.tensorboard_log, verbose=args.verbose, **hyperparams)
+        total_timesteps = check_int(
+            "total_timesteps", args.total_timesteps if args.total_timesteps is not None else n_timesteps, 0
+        )
+        n_envs = check_int("n_envs", args.n_envs if args.n_envs is not None else (yaml_n_envs or 1), 1)
     except (TypeError, ValueError) as error:
-        raise CLIError(f"{cls.__name__}: {error}") from error
-
+        hint = " (pass --total-timesteps, or n_timesteps in the hyperparameters)" if "total_timesteps" in str(error) else ""
+        raise CLIError(f"{error}{hint}") from error
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise CLIError(f"env_kwargs must be a mapping of gym.make keyword arguments, got {env_kwargs!r}")
     threshold = args.episode_length_threshold
     if threshold is None:
         threshold = PAPER_THRESHOLDS.get(args.env)
+    run_name = args.run_name or f"{args.env}__{args.algo}__{args.seed}__{int(time.time())}"
+    return RunPlan(
+        cls, path, hyperparams, total_timesteps, n_envs, env_kwargs, run_name, save_base(args.save_path, run_name), threshold
+    )
+
+
+def build_model(plan: RunPlan, args: TrainArgs) -> Any:
+    """The env and the model of ``plan``; a bad env keyword or hyperparameter is a :class:`CLIError`."""
+    try:
+        env = make_training_env(args.env, plan.n_envs, args.seed, plan.hyperparams, plan.env_kwargs)
+        return plan.cls(
+            env=env, seed=args.seed, tensorboard_log=args.tensorboard_log, verbose=args.verbose, **plan.hyperparams
+        )
+    except (TypeError, ValueError, gym.error.Error) as error:
+        raise CLIError(f"{plan.cls.__name__} on {args.env}: {error}") from error
+
+
+def build_callbacks(model: Any, plan: RunPlan, args: TrainArgs) -> tuple[list[BaseCallback], Any]:
+    """The run's callbacks (logging, checkpoints, the paper's metric, evaluation) and the metric's callback."""
     callbacks: list[BaseCallback] = [
         DefaultLoggingCallbacks(
             stats_freq=args.stats_freq,
             image_freq=args.image_freq,
-            hparams={"env": args.env, "seed": args.seed, "n_envs": n_envs, "total_timesteps": total_timesteps},
+            hparams={"env": args.env, "seed": args.seed, "n_envs": plan.n_envs, "total_timesteps": plan.total_timesteps},
         )
     ]
+    if args.checkpoint_freq > 0:
+        callbacks.append(ModelCheckpointCallback(plan.checkpoint_path, freq=max(args.checkpoint_freq // plan.n_envs, 1)))
     threshold_callback = None
-    if threshold:
+    if plan.threshold:
         threshold_callback = EpisodesToThresholdCallback(
-            threshold, window=args.threshold_window, stop_on_threshold=args.stop_at_threshold
+            plan.threshold, window=args.threshold_window, stop_on_threshold=args.stop_at_threshold
         )
         callbacks.append(threshold_callback)
     if args.eval_freq > 0:
-        eval_dir = base.with_name(base.name + "_eval")
+        eval_dir = plan.base.with_name(plan.base.name + "_eval")
         callbacks.append(
             EvalCallback(
-                make_eval_env(model, args.env, args.seed + 1_000, env_kwargs),
-                eval_freq=max(args.eval_freq // int(n_envs), 1),
+                make_eval_env(model, args.env, args.seed + 1_000, plan.env_kwargs),
+                eval_freq=max(args.eval_freq // plan.n_envs, 1),
                 n_eval_episodes=args.eval_episodes,
                 log_path=str(eval_dir),
                 best_model_save_path=str(eval_dir),
@@ -320,57 +395,99 @@ def train(args: TrainArgs, command: str | None = None) -> Any:
                 verbose=args.verbose,
             )
         )
+    return callbacks, threshold_callback
 
-    config: dict[str, Any] = {
-        "run_name": run_name,
+
+def run_config(model: Any, plan: RunPlan, args: TrainArgs, command: str | None) -> dict[str, Any]:
+    """The run's configuration, as written beside the model before training starts."""
+    return {
+        "run_name": plan.run_name,
         "command": command,
         "algo": args.algo,
-        "algo_class": cls.__name__,
+        "algo_class": plan.cls.__name__,
         "env": args.env,
-        "hyperparams_file": str(path.resolve()) if path else None,
-        "hyperparams_given": hyperparams,
+        "hyperparams_file": str(plan.hyperparams_file.resolve()) if plan.hyperparams_file else None,
+        "hyperparams_given": plan.hyperparams,
         "hyperparams": algorithm_hyperparameters(model),
-        "env_kwargs": env_kwargs,
+        "env_kwargs": plan.env_kwargs,
         "seed": args.seed,
-        "n_envs": n_envs,
-        "total_timesteps": total_timesteps,
+        "n_envs": plan.n_envs,
+        "total_timesteps": plan.total_timesteps,
         "tensorboard_log": args.tensorboard_log,
         "log_interval": args.log_interval,
         "eval_freq": args.eval_freq,
         "eval_episodes": args.eval_episodes,
-        "episode_length_threshold": threshold,
+        "checkpoint_freq": args.checkpoint_freq,
+        "episode_length_threshold": plan.threshold,
         "threshold_window": args.threshold_window,
-        "model_path": str(model_path),
+        "model_path": str(plan.model_path),
         "working_directory": os.getcwd(),
         "versions": versions(),
         "started_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "status": "running",
     }
+
+
+def _terminate_like_interrupt() -> Any:
+    """While training, SIGTERM does what Ctrl-C does (learn() stops at a step's end; the model is saved)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, signal.default_int_handler)
+
+
+def train(args: TrainArgs, command: str | None = None) -> Any:
+    """Train as ``sb3-ertsq train`` does, save the model and its configuration, and return the model.
+
+    Ctrl-C or SIGTERM stop training at the end of a step; the model learnt so far is saved, the configuration says
+    ``status: interrupted``, and the ``KeyboardInterrupt`` goes on to the caller. If the model cannot be saved at its
+    path at the end, it is saved in the working or temporary folder instead, and the configuration says where.
+
+    :param args: the parsed arguments
+    :param command: the command line, for the saved configuration
+    :return: the trained model
+    """
+    plan = plan_run(args)
+    if plan.base.is_dir():
+        raise CLIError(f"--save-path: {plan.base} is a directory; the model goes to <save-path>.zip, so give a file name")
+    for path, what in ((plan.model_path, "--save-path"), (plan.config_path, "the configuration file")):
+        check_writable(path, what)
+    model = build_model(plan, args)
+    callbacks, threshold_callback = build_callbacks(model, plan, args)
+    config = run_config(model, plan, args, command)
     # Written before training: a crash still leaves the configuration behind.
-    write_config(config_path, config)
-    print(f"run {run_name}: {cls.__name__} on {args.env}, {total_timesteps} timesteps; configuration in {config_path}")
+    write_config(plan.config_path, config)
+    print(
+        f"run {plan.run_name}: {plan.cls.__name__} on {args.env}, {plan.total_timesteps} timesteps; "
+        f"configuration in {plan.config_path}"
+    )
     start = time.perf_counter()
-    status = "finished"
+    status, interrupted = "finished", False
+    previous_sigterm = _terminate_like_interrupt()
     try:
         model.learn(
-            total_timesteps,
+            plan.total_timesteps,
             callback=callbacks,
             log_interval=args.log_interval,
-            tb_log_name=run_name,
+            tb_log_name=plan.run_name,
             progress_bar=args.progress_bar,
         )
     except KeyboardInterrupt:
-        status = "interrupted"
+        status, interrupted = "interrupted", True
         print("interrupted: saving the model learnt so far", file=sys.stderr)
     except Exception as error:
         config.update({"status": "failed", "error": f"{type(error).__name__}: {error}"})
-        write_config(config_path, config)
+        write_config(plan.config_path, config)
         raise
+    finally:
+        if previous_sigterm is not None:
+            signal.signal(signal.SIGTERM, previous_sigterm)
     wall_time = time.perf_counter() - start
-    model.save(model_path)
+    saved_at, save_error = save_with_fallback(model, plan.model_path)
     config.update(
         {
             "status": status,
+            "model_path": str(saved_at),
+            "save_error": save_error,
             "tensorboard_run": model.logger.get_dir() if args.tensorboard_log else None,
             "result": {
                 "num_timesteps": int(model.num_timesteps),
@@ -381,11 +498,18 @@ def train(args: TrainArgs, command: str | None = None) -> Any:
             },
         }
     )
+    config_path = plan.config_path if save_error is None else saved_at.with_name(plan.config_path.name)
     write_config(config_path, config)
-    print(f"saved {model_path} ({model.num_timesteps} timesteps, {model._episode_num} episodes, {wall_time:.1f} s)")
+    print(f"saved {saved_at} ({model.num_timesteps} timesteps, {model._episode_num} episodes, {wall_time:.1f} s)")
     if args.tensorboard_log:
         print(f"watch it: tensorboard --logdir {args.tensorboard_log}")
+    if interrupted:
+        raise KeyboardInterrupt
     return model
+
+
+# The exit status of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, as shells report it)
+EXIT_INTERRUPTED = 130
 
 
 def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, command: str) -> int:
@@ -394,6 +518,8 @@ def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, c
         train(TrainArgs(**values), command=command)
     except ExperimentError as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
     return 0
 
 

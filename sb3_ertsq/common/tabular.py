@@ -31,7 +31,7 @@ from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.default_callbacks import attach_default_callbacks
 from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid
 from sb3_ertsq.common.env_util import Bounds, describe_env, make_discretized_vec_env, max_episode_steps
-from sb3_ertsq.common.faults import DESCRIPTIONS, NonFiniteValueError
+from sb3_ertsq.common.faults import DESCRIPTIONS, NON_FINITE_PLANNING_UPDATE, NON_FINITE_UPDATE, NonFiniteValueError
 from sb3_ertsq.common.files import atomic_write
 from sb3_ertsq.common.interrupts import DeferredInterrupt
 from sb3_ertsq.common.kernel_arrays import bind_kernel, make_kernel_arrays
@@ -362,7 +362,7 @@ class TabularAlgorithm(BaseAlgorithm):
         steps_before = self.num_timesteps
         with DeferredInterrupt() as interrupt:
             try:
-                self._learn_loop(total_timesteps, source, learn_step, actions, callback, log_interval, interrupt.pending)
+                self._learn_loop(total_timesteps, source, learn_step, cell, actions, callback, log_interval, interrupt.pending)
             finally:
                 # the observation to act from next is the env's current one, however the loop ended
                 if self.num_timesteps != steps_before:
@@ -394,6 +394,7 @@ class TabularAlgorithm(BaseAlgorithm):
         total_timesteps: int,
         source: TransitionSource,
         learn_step: Callable[[], int],
+        cell: np.ndarray,
         actions: np.ndarray,
         callback: BaseCallback,
         log_interval: int | None,
@@ -409,7 +410,7 @@ class TabularAlgorithm(BaseAlgorithm):
             self.num_timesteps += n_envs
             fault = learn_step()
             if fault:
-                self._raise_fault(fault, source)
+                self._raise_fault(fault, source, cell, actions)
             if source.infos is not infos:
                 infos = source.infos
                 callback.update_locals({"infos": infos})
@@ -418,16 +419,24 @@ class TabularAlgorithm(BaseAlgorithm):
             if not on_step() or interrupted[0]:
                 break
 
-    def _raise_fault(self, fault: int, source: TransitionSource) -> None:
-        """The error of a step the kernel refused (nothing of it was learnt): which env copy, when, and what."""
-        rewards, states = source.rewards, np.concatenate([source.next_state, source.reset_state], axis=1)
-        bad = np.flatnonzero(~np.isfinite(rewards) | ~np.all(np.isfinite(states), axis=1))
-        copy = int(bad[0]) if bad.size else None
-        where = f"env copy {copy}" if copy is not None else f"one of the {source.n_envs} env copies"
+    def _raise_fault(self, fault: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
+        """The error of a step the kernel refused: which env copy, when, and what (sb3_ertsq.common.faults)."""
+        rewards = source.rewards
+        if fault == NON_FINITE_UPDATE:
+            q = self.policy.q_table
+            bootstrap = np.where(source.terminated, 0.0, self.gamma * q[source.next_cell].max(axis=1))
+            taken = q[cell, actions]
+            with np.errstate(over="ignore", invalid="ignore"):
+                bad = ~np.isfinite(taken + self.beta * (rewards + bootstrap - taken))
+        else:
+            states = np.concatenate([source.next_state, source.reset_state], axis=1)
+            bad = ~np.isfinite(rewards) | ~np.all(np.isfinite(states), axis=1)
+        copies = np.flatnonzero(bad)
+        where = f"env copy {int(copies[0])}" if copies.size else f"one of the {source.n_envs} env copies"
         values = f"reward {rewards.tolist()}, observation {source.next_state.tolist()}"
+        unchanged = "" if fault == NON_FINITE_PLANNING_UPDATE else "; the step was not learnt and the model is unchanged by it"
         raise NonFiniteValueError(
-            f"{describe_env(self.env)}, {where}, at timestep {self.num_timesteps}: {DESCRIPTIONS[fault]} ({values}); "
-            "the step was not learnt and the model is unchanged by it"
+            f"{describe_env(self.env)}, {where}, at timestep {self.num_timesteps}: {DESCRIPTIONS[fault]} ({values}){unchanged}"
         )
 
     def _on_episodes_end(self, source: TransitionSource, n_done: int, log_interval: int | None) -> None:
