@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -28,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# The longest a single fast test may take against a mutant (the slowest takes ~20 s against the package)
+TEST_TIMEOUT_SECONDS = 180
 
 
 @dataclass(frozen=True)
@@ -243,13 +246,17 @@ def run_tests(copy: Path, cache: Path, workers: int) -> tuple[bool, str]:
     env = {**os.environ, "PYTHONPATH": str(copy), "SB3_ERTSQ_CACHE_DIR": str(cache)}
     command = [
         sys.executable, "-m", "pytest", str(ROOT / "tests"), "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow",
-        "--deselect", str(ROOT / "tests" / "test_golden_hashes.py"), "-o", "addopts=", "-n", str(workers),
+        "--ignore", str(ROOT / "tests" / "test_golden_hashes.py"), "-o", "addopts=", "-n", str(workers),
+        # a mutant that makes a test run far longer than it does (a split search on every step) is caught too
+        f"--timeout={TEST_TIMEOUT_SECONDS}", "--timeout-method=thread",
         "--rootdir", str(ROOT), "-c", str(ROOT / "pyproject.toml"),
     ]  # fmt: skip
     result = subprocess.run(command, cwd=copy, env=env, capture_output=True, text=True, timeout=3600)
     lines = result.stdout.strip().splitlines()
     failed = [line for line in lines if line.startswith(("FAILED", "ERROR"))]
-    return result.returncode == 0, (failed[0] if failed else (lines[-1] if lines else result.stderr[-500:]))
+    timed_out = [line for line in (result.stdout + result.stderr).splitlines() if "Timeout" in line and "+++" in line]
+    evidence = failed[0] if failed else (timed_out[0].strip("+ ") if timed_out else (lines[-1] if lines else ""))
+    return result.returncode == 0, evidence
 
 
 def check(mutants: list[Mutant], workers: int, log: bool = True) -> list[tuple[Mutant, bool, str, float]]:
@@ -281,7 +288,8 @@ def report(results: list[tuple[Mutant, bool, str, float]], command: str) -> str:
         "|---|---|---|---|---|",
     ]
     for mutant, was_killed, evidence, _ in results:
-        test = evidence.removeprefix("FAILED ").split(" - ")[0].replace(str(ROOT) + "/", "")
+        # pytest names the test relative to the working folder (the copy): keep it from tests/ on
+        test = re.sub(r"^.*?(?=tests/)", "", evidence.removeprefix("FAILED ").split(" - ")[0])
         verdict = "killed" if was_killed else "**survived**"
         lines.append(f"| `{mutant.key}` | `{mutant.path}` | {mutant.what} | {verdict} | `{test}` |")
     return "\n".join(lines) + "\n"

@@ -328,6 +328,11 @@ def test_tensorboard_files(algo, tmp_path):
         ({"bins": [10, 10, 10]}, ValueError, "bins"),
         ({"bins": 2.5}, TypeError, "bins"),
         ({"policy": "MlpPolicy"}, ValueError, "policy"),
+        ({"stats_window_size": 0}, ValueError, "stats_window_size"),
+        ({"verbose": -1}, ValueError, "verbose"),
+        ({"seed": "zero"}, TypeError, "seed"),
+        ({"policy_kwargs": {"net_arch": [64]}}, ValueError, "policy_kwargs"),
+        ({"tensorboard_log": 5}, TypeError, "tensorboard_log"),
     ],
 )
 def test_bad_arguments_are_named(algo, kwargs, error, name):

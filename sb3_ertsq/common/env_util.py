@@ -174,39 +174,42 @@ def _is_monitored(env: gym.Env) -> bool:
     return False
 
 
-def describe_env(venv: VecEnv | None) -> str:
-    """The env id of a VecEnv (its class name when it has none), for messages."""
+def _innermost(venv: VecEnv | None) -> Any:
+    """The VecEnv under all VecEnvWrappers."""
     inner: Any = venv
     while isinstance(inner, VecEnvWrapper):
         inner = inner.venv
-    env_id = getattr(inner, "env_id", None)
+    return inner
+
+
+def _first_spec(inner: Any) -> Any:
+    """The gymnasium spec of the first env copy of a VecEnv (None when there is none or it cannot be read)."""
+    if isinstance(inner, DummyVecEnv):
+        return inner.envs[0].spec
+    if not isinstance(inner, VecEnv):
+        return None
+    try:
+        # has_attr first: SB3's SubprocVecEnv worker dies on a get_attr of a missing attribute
+        return inner.get_attr("spec", indices=[0])[0] if inner.has_attr("spec") else None
+    except (AttributeError, EOFError, OSError):
+        return None
+
+
+def describe_env(venv: VecEnv | None) -> str:
+    """The env id of a VecEnv (its class name when it has none), for messages."""
+    inner = _innermost(venv)
+    env_id = getattr(inner, "env_id", None) or getattr(_first_spec(inner), "id", None)
     if env_id is None and isinstance(inner, DummyVecEnv):
-        spec = inner.envs[0].spec
-        env_id = spec.id if spec is not None else type(inner.envs[0].unwrapped).__name__
-    if env_id is None and isinstance(inner, VecEnv) and not isinstance(inner, DummyVecEnv):
-        try:
-            spec = inner.get_attr("spec", indices=[0])[0] if inner.has_attr("spec") else None
-            env_id = getattr(spec, "id", None)
-        except (AttributeError, EOFError, OSError):
-            env_id = None
+        env_id = type(inner.envs[0].unwrapped).__name__
     return str(env_id or type(inner).__name__)
 
 
 def max_episode_steps(venv: VecEnv | None) -> int | None:
     """The env's time limit (steps per episode), or None when it has none or it cannot be read."""
-    inner: Any = venv
-    while isinstance(inner, VecEnvWrapper):
-        inner = inner.venv
+    inner = _innermost(venv)
     limit = getattr(inner, "max_episode_steps", None)
-    if limit is None and isinstance(inner, DummyVecEnv):
-        spec = inner.envs[0].spec
-        limit = spec.max_episode_steps if spec is not None else None
-    if limit is None and isinstance(inner, VecEnv) and not isinstance(inner, DummyVecEnv):
-        try:
-            spec = inner.get_attr("spec", indices=[0])[0] if inner.has_attr("spec") else None
-        except (AttributeError, EOFError, OSError):
-            spec = None
-        limit = getattr(spec, "max_episode_steps", None)
+    if limit is None:
+        limit = getattr(_first_spec(inner), "max_episode_steps", None)
     return int(limit) if isinstance(limit, (int, np.integer)) and limit > 0 else None
 
 
@@ -226,9 +229,7 @@ def dead_worker_error(venv: VecEnv, error: BaseException) -> VecEnvWorkerError:
     SB3's ``close()`` waits on every worker while a step is pending, forever when one is dead: the pending state is
     dropped, the pipes closed and the remaining workers terminated, so that a later ``close()`` returns at once.
     """
-    inner: Any = venv
-    while isinstance(inner, VecEnvWrapper):
-        inner = inner.venv
+    inner = _innermost(venv)
     processes = list(getattr(inner, "processes", []))
     # with the pipes closed, healthy workers leave their loop (exit code 0); a worker that failed exits with 1
     for remote in getattr(inner, "remotes", []):

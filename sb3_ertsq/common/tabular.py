@@ -2,8 +2,9 @@
 
 It owns what all the paper's methods share (Algorithm 2, steps 1-6): acting ε-greedily on s_t = discrete(i_t),
 stepping the env, the Q-learning update of eq. 3, the SB3 plumbing (callbacks on every env step, Monitor statistics,
-logger, progress bar) and safe persistence (atomic ``save``; ``load`` refuses damaged files). A subclass adds its
-model and planning by contributing arrays and one compiled per-step kernel (see :meth:`_step_kernel`).
+logger, progress bar), the refusal of non-finite steps, deferred Ctrl-C, and persistence through model files that never
+unpickle (:mod:`sb3_ertsq.common.persistence`). A subclass adds its model components and one compiled per-step kernel
+(:meth:`_component_specs`, :meth:`_step_kernel`; docs/architecture.md).
 """
 
 from __future__ import annotations
