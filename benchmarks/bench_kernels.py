@@ -91,7 +91,7 @@ def recorded_transitions(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
     return states, actions, next_states, rewards, terminals
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(error_model="numpy")
 def _insert_loop(tree: Any, states: Any, actions: Any, next_states: Any, rewards: Any, terminals: Any) -> int:
     node_int, node_float, leaf_stats, sample_int, sample_float, meta, params = tree
     splits = 0
@@ -103,7 +103,7 @@ def _insert_loop(tree: Any, states: Any, actions: Any, next_states: Any, rewards
     return splits
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(error_model="numpy")
 def _spelled_out_loop(tree: Any, states: Any, actions: Any, next_states: Any, rewards: Any, terminals: Any) -> int:
     node_int, node_float, leaf_stats, sample_int, sample_float, meta, params = tree
     splits = 0
@@ -119,7 +119,7 @@ def _spelled_out_loop(tree: Any, states: Any, actions: Any, next_states: Any, re
     return splits
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(error_model="numpy")
 def _predict_loop(tree: Any, states: Any, actions: Any, mu: Any) -> float:
     total = 0.0
     for k in range(states.shape[0]):
@@ -129,7 +129,7 @@ def _predict_loop(tree: Any, states: Any, actions: Any, mu: Any) -> float:
     return total
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(error_model="numpy")
 def _record_loop(rows: Any, table: Any, meta: Any, states: Any, rng: Any) -> int:
     total = 0
     for k in range(states.shape[0]):

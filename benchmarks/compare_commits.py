@@ -20,6 +20,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from sb3_ertsq.experiment.provenance import machine
+from sb3_ertsq.experiment.report import update_section
+
 ROOT = Path(__file__).resolve().parents[1]
 # (class, env id, YAML file, timed steps)
 CASES = (
@@ -78,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("base", help="the earlier commit")
     parser.add_argument("head", nargs="?", default="HEAD", help="the later commit (default: HEAD)")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds")
+    parser.add_argument("--output", type=Path, default=None, help="also write the table as a section of this page")
     args = parser.parse_args(argv)
     rates: dict[tuple[str, str], list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="sb3_ertsq-compare-") as scratch:
@@ -95,10 +99,21 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             for tree in trees.values():
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
-    print(f"\n| case | {args.base} (median steps/s) | {args.head} (median steps/s) | ratio |\n|---|---|---|---|")
+    lines = [f"| case | {args.base} (median steps/s) | {args.head} (median steps/s) | ratio |", "|---|---|---|---|"]
     for cls_name, env_id, _, _ in CASES:
         base, head = statistics.median(rates[("base", cls_name)]), statistics.median(rates[("head", cls_name)])
-        print(f"| `{cls_name}.learn()` on `{env_id}` | {base:,.0f} | {head:,.0f} | {head / base:.2f}x |")
+        lines.append(f"| `{cls_name}.learn()` on `{env_id}` | {base:,.0f} | {head:,.0f} | {head / base:.2f}x |")
+    table = "\n".join(lines)
+    print("\n" + table)
+    if args.output is not None:
+        info = machine()
+        command = " ".join(["python benchmarks/compare_commits.py", *(argv if argv is not None else sys.argv[1:])])
+        body = (
+            f"## Two commits side by side\n\nWritten by `{command}` ({info['date']}, {info['cpu']}): `learn()` of each "
+            f"algorithm on the paper's settings, in fresh processes of each commit, the commits alternating over "
+            f"{args.rounds} rounds; medians.\n\n{table}"
+        )
+        update_section(args.output, "compare-commits", body, title="Benchmarks")
     return 0
 
 

@@ -173,8 +173,8 @@ MUTANTS = (
     Mutant(
         "tree-no-model",
         "sb3_ertsq/common/tree_planning.py",
-        "        tree_insert(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])",
-        "        pass",
+        "        leaf = tree_add_sample(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])",
+        "        leaf = descend(a.tree_node_int, a.tree_node_float, 0, a.state[k])",
         "the tree model learns nothing",
     ),
     Mutant(

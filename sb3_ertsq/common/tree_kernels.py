@@ -587,7 +587,10 @@ def tree_insert(
 ) -> bool:
     """Update-TreeModel(i_t, a, i_{t+1}, r) of Algorithm 2 step 7: store the sample, then try to split its leaf.
 
-    Returns whether a split happened.
+    Returns whether a split happened. A compiled loop that inserts on every step calls the three steps itself
+    (:func:`tree_add_sample`, :func:`tree_split_key`, :func:`tree_try_split`): through this function each insert
+    costs ~75-110 ns more (``benchmarks/bench_kernels.py``: 228-250 against 141-155 ns a call), because numba counts the
+    references of the seven arrays around the call to ``tree_try_split`` on every call, split or not.
     """
     leaf = tree_add_sample(
         node_int, node_float, leaf_stats, sample_int, sample_float, meta, params, state, action, next_state, reward, terminal

@@ -28,9 +28,11 @@ from sb3_ertsq.common.state_memory import N_SEEN, StateMemory, state_memory_draw
 from sb3_ertsq.common.tabular import TabularAlgorithm
 from sb3_ertsq.common.tree_kernels import (
     descend,
+    tree_add_sample,
     tree_count_planning,
-    tree_insert,
     tree_predict_leaf,
+    tree_split_key,
+    tree_try_split,
 )
 from sb3_ertsq.common.tree_layout import SPLIT_RULES
 from sb3_ertsq.common.tree_model import TreeModel
@@ -72,7 +74,8 @@ def learn_model(a: Any) -> None:
         if row >= 0 and a.recorded_states_meta[N_SEEN] != n_seen:
             # a new state in this row: its leaf is found again from the root
             a.leaf_cache[row] = 0
-        # Update-TreeModel (Algorithm 3), as tree_insert: store the sample, then split its leaf if the conditions hold
+        # Update-TreeModel (Algorithm 3): tree_insert's three steps, written here because they cost ~75-110 ns less a step
+        # this way (tree_insert's docstring, benchmarks/bench_kernels.py)
         tree = (
             a.tree_node_int,
             a.tree_node_float,
@@ -82,7 +85,9 @@ def learn_model(a: Any) -> None:
             a.tree_meta,
             a.tree_params,
         )
-        tree_insert(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
+        leaf = tree_add_sample(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
+        if tree_split_key(a.tree_leaf_stats, a.tree_params, leaf, a.actions[k]) >= 0:
+            tree_try_split(*tree, leaf, a.actions[k])
 
 
 @nb.njit(cache=True, error_model="numpy")
