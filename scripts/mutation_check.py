@@ -173,8 +173,8 @@ MUTANTS = (
     Mutant(
         "tree-no-model",
         "sb3_ertsq/common/tree_planning.py",
-        "        leaf = tree_add_sample(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])",
-        "        leaf = descend(a.tree_node_int, a.tree_node_float, 0, a.state[k])",
+        "    leaf = tree_add_sample(*tree, state, action, next_state, reward, terminated)",
+        "    leaf = descend(a.tree_node_int, a.tree_node_float, 0, state)",
         "the tree model learns nothing",
     ),
     Mutant(

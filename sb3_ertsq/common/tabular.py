@@ -191,14 +191,16 @@ class TabularAlgorithm(BaseAlgorithm):
         self.learner_state = ArrayBank()
         self.learner_state.add("rng_state", seed_state(self.seed))
         self.learner_state.add("stats", np.zeros(N_STATS))
-        self._components: dict[str, ModelComponent] = {}
         for prefix, (kind, config) in specs.items():
             for name, array in kind(**config).arrays().items():
                 self.learner_state.add(f"{prefix}_{name}", array)
+        self._setup_learner_state()
+        self._place_arrays()
+        self._components: dict[str, ModelComponent] = {}
+        for prefix, (kind, config) in specs.items():
             # the algorithm's view of the component: the same object over the live buffers, validated at load
             live = {name: self._array(f"{prefix}_{name}") for name in kind.ARRAY_NAMES}
             self._components[prefix] = kind.from_arrays(live, copy=False, validate=False, **config)
-        self._setup_learner_state()
         self._transient_reset()
         self._predict_rng = np.random.default_rng(self.seed)
 
@@ -209,6 +211,9 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _setup_learner_state(self) -> None:
         """Register the subclass's other learned arrays on ``self.learner_state``."""
+
+    def _place_arrays(self) -> None:
+        """Move the learned arrays where they must live (the tree methods' planner process: shared memory)."""
 
     def _component_labels(self) -> dict[str, str]:
         """How the memory check names each component: by the constructor arguments that size it."""
@@ -275,7 +280,14 @@ class TabularAlgorithm(BaseAlgorithm):
         self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
     ) -> Callable[[], int]:
         kernel, hyperparameters = self._step_kernel()
-        arrays = {
+        arrays = self._step_arrays(source, state, cell, actions)
+        return bind_kernel(kernel, make_kernel_arrays(self.kernel_arrays, arrays), *hyperparameters)
+
+    def _step_arrays(
+        self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Every array a step kernel may take, by field name (sb3_ertsq.common.kernel_arrays)."""
+        return {
             **self.learner_state.views(),
             "q": self.policy.q_table,
             "rng": self._array("rng_state"),
@@ -290,7 +302,6 @@ class TabularAlgorithm(BaseAlgorithm):
             "terminated": source.terminated,
             **self._transient_kernel_arrays(),
         }
-        return bind_kernel(kernel, make_kernel_arrays(self.kernel_arrays, arrays), *hyperparameters)
 
     def _transition_source(self) -> TransitionSource:
         assert self.env is not None
@@ -364,6 +375,11 @@ class TabularAlgorithm(BaseAlgorithm):
         with DeferredInterrupt() as interrupt:
             try:
                 self._learn_loop(total_timesteps, source, learn_step, cell, actions, callback, log_interval, interrupt.pending)
+            except BaseException as error:
+                self._learning_failed(error)
+                raise
+            else:
+                self._learning_ended()
             finally:
                 # the observation to act from next is the env's current one, however the loop ended
                 if self.num_timesteps != steps_before:
@@ -371,8 +387,28 @@ class TabularAlgorithm(BaseAlgorithm):
                 self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}
         callback.on_training_end()
         if interrupt.pending[0]:
+            self._learning_failed(None)
             raise KeyboardInterrupt
         return self
+
+    def _learning_ended(self) -> None:
+        """After the learning loop ended normally (the tree methods' planner: drain it)."""
+
+    def _learning_failed(self, error: BaseException | None) -> None:
+        """After the learning loop raised ``error`` or was interrupted (None) (the tree methods' planner: stop it)."""
+
+    def close(self) -> None:
+        """Release what the model holds beyond its arrays: the tree methods' planner process (the env is yours).
+
+        The model stays usable: a later ``learn()`` starts what it needs again. Also called on leaving a ``with``
+        block and, for a model that is garbage collected or alive at interpreter exit, automatically.
+        """
+
+    def __enter__(self: SelfTabularAlgorithm) -> SelfTabularAlgorithm:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
 
     def default_total_timesteps(self) -> tuple[int, str]:
         """The budget of ``learn()`` called without one, and the rule that gave it.
@@ -411,7 +447,7 @@ class TabularAlgorithm(BaseAlgorithm):
             self.num_timesteps += n_envs
             fault = learn_step()
             if fault:
-                self._raise_fault(fault, source, cell, actions)
+                self._step_status(fault, source, cell, actions)
             if source.infos is not infos:
                 infos = source.infos
                 callback.update_locals({"infos": infos})
@@ -419,6 +455,10 @@ class TabularAlgorithm(BaseAlgorithm):
                 self._on_episodes_end(source, n_done, log_interval)
             if not on_step() or interrupted[0]:
                 break
+
+    def _step_status(self, status: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
+        """A step kernel's non-zero status: here always a fault (a planner process adds its own statuses)."""
+        self._raise_fault(status, source, cell, actions)
 
     def _raise_fault(self, fault: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
         """The error of a step the kernel refused: which env copy, when, and what (sb3_ertsq.common.faults)."""

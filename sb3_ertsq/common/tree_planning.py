@@ -8,9 +8,11 @@ ERTS-Q, uniformly random for tree-based Dyna-Q.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from multiprocessing.context import BaseContext
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -18,14 +20,33 @@ import torch as th
 from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_ertsq.common.action_selection import select_action
 from sb3_ertsq.common.component import ModelComponent
 from sb3_ertsq.common.discretizer import cell_of
-from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
-from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES, q_update
+from sb3_ertsq.common.env_util import Bounds, describe_env
+from sb3_ertsq.common.faults import DESCRIPTIONS, NON_FINITE_PLANNING_UPDATE, OK, NonFiniteValueError
+from sb3_ertsq.common.kernel_arrays import (
+    KernelArraysType,
+    bind_kernel,
+    component_fields,
+    define_kernel_arrays,
+    make_kernel_arrays,
+)
+from sb3_ertsq.common.kernels import (
+    STAT_PLANNING_TD,
+    STAT_PLANNING_UPDATES,
+    advance,
+    epsilon_greedy,
+    q_update,
+    real_updates_tracking,
+    step_fault,
+)
+from sb3_ertsq.common.planner_process import start_methods
 from sb3_ertsq.common.policies import TabularPolicy
+from sb3_ertsq.common.rng import randint
 from sb3_ertsq.common.state_memory import N_SEEN, StateMemory, state_memory_draw, state_memory_record
-from sb3_ertsq.common.tabular import TabularAlgorithm
+from sb3_ertsq.common.tabular import ComponentT, TabularAlgorithm
+from sb3_ertsq.common.transitions import TransitionSource
 from sb3_ertsq.common.tree_kernels import (
     descend,
     tree_add_sample,
@@ -34,9 +55,18 @@ from sb3_ertsq.common.tree_kernels import (
     tree_split_key,
     tree_try_split,
 )
-from sb3_ertsq.common.tree_layout import SPLIT_RULES
+from sb3_ertsq.common.tree_layout import PLAN_COUNT, PLAN_COUNT_A, SPLIT_RULES
 from sb3_ertsq.common.tree_model import TreeModel
 from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_choice, check_int, check_real
+
+if TYPE_CHECKING:
+    from sb3_ertsq.common.planner_process import PlannerProcess
+    from sb3_ertsq.common.shared_arrays import SharedBlock
+
+# planner=: where the tree model, I_R and planning run (docs/planner.md)
+PLANNER_MODES = ("inline", "lockstep", "async")
+DEFAULT_PLANNER = "inline"
+MAX_PLANNER_WINDOW = 10_000_000
 
 
 @structref.register
@@ -65,29 +95,35 @@ define_kernel_arrays(
 )
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def learn_transition(a: Any, state: np.ndarray, action: int, next_state: np.ndarray, reward: float, terminated: bool) -> None:
+    """Algorithm 2, steps 4 and 7, for one transition: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree."""
+    n_seen = a.recorded_states_meta[N_SEEN]
+    row = state_memory_record(a.recorded_states_rows, a.recorded_states_table, a.recorded_states_meta, state, a.rng)
+    if row >= 0 and a.recorded_states_meta[N_SEEN] != n_seen:
+        # a new state in this row: its leaf is found again from the root
+        a.leaf_cache[row] = 0
+    # Update-TreeModel (Algorithm 3): tree_insert's three steps, written here because they cost ~75-110 ns less a step
+    # this way (tree_insert's docstring, benchmarks/bench_kernels.py)
+    tree = (
+        a.tree_node_int,
+        a.tree_node_float,
+        a.tree_leaf_stats,
+        a.tree_sample_int,
+        a.tree_sample_float,
+        a.tree_meta,
+        a.tree_params,
+    )
+    leaf = tree_add_sample(*tree, state, action, next_state, reward, terminated)
+    if tree_split_key(a.tree_leaf_stats, a.tree_params, leaf, action) >= 0:
+        tree_try_split(*tree, leaf, action)
+
+
 @nb.njit(cache=True, error_model="numpy")
 def learn_model(a: Any) -> None:
-    """Algorithm 2, steps 4 and 7, for every env copy: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree."""
+    """Algorithm 2, steps 4 and 7, for every env copy's transition of this step."""
     for k in range(a.state.shape[0]):
-        n_seen = a.recorded_states_meta[N_SEEN]
-        row = state_memory_record(a.recorded_states_rows, a.recorded_states_table, a.recorded_states_meta, a.state[k], a.rng)
-        if row >= 0 and a.recorded_states_meta[N_SEEN] != n_seen:
-            # a new state in this row: its leaf is found again from the root
-            a.leaf_cache[row] = 0
-        # Update-TreeModel (Algorithm 3): tree_insert's three steps, written here because they cost ~75-110 ns less a step
-        # this way (tree_insert's docstring, benchmarks/bench_kernels.py)
-        tree = (
-            a.tree_node_int,
-            a.tree_node_float,
-            a.tree_leaf_stats,
-            a.tree_sample_int,
-            a.tree_sample_float,
-            a.tree_meta,
-            a.tree_params,
-        )
-        leaf = tree_add_sample(*tree, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
-        if tree_split_key(a.tree_leaf_stats, a.tree_params, leaf, a.actions[k]) >= 0:
-            tree_try_split(*tree, leaf, a.actions[k])
+        learn_transition(a, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -135,6 +171,64 @@ def simulated_update(a: Any, row: int, leaf: int, s: int, action: int, learning_
     return True
 
 
+# The planning action of step 3 of Algorithm 4: ERTS-Q's eq. 13, or tree-based Dyna-Q's uniformly random action.
+PLAN_EQ13 = 0
+PLAN_RANDOM = 1
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def planning_update(
+    a: Any, rule: int, learning_rate: float, gamma: float, exploration_weight: float, unvisited_count: float
+) -> bool:
+    """One planning update of Algorithm 4 (steps 2-6); False when it would make Q non-finite (not applied)."""
+    # step 2: i_t drawn from I_R
+    row, leaf, s = draw_recorded_state(a)
+    # step 3: the action selection function, eq. 13 (ERTS-Q), or a uniformly random action (ref. [27])
+    if rule == PLAN_EQ13:
+        action = select_action(
+            a.delta_q[s],
+            a.tree_node_int,
+            leaf,
+            PLAN_COUNT_A,
+            a.tree_node_int[leaf, PLAN_COUNT],
+            exploration_weight,
+            unvisited_count,
+            a.rng,
+        )
+    else:
+        action = randint(a.rng, a.q.shape[1])
+    # steps 4-6
+    return simulated_update(a, row, leaf, s, action, learning_rate, gamma)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def tree_planning_step(
+    a: Any,
+    rule: int,
+    planning_steps: int,
+    learning_rate: float,
+    gamma: float,
+    exploration_rate: float,
+    exploration_weight: float,
+    unvisited_count: float,
+) -> int:
+    """One real step of ERTS-Q or tree-based Dyna-Q (``rule``) over a :class:`TreePlanningArrays`; a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
+    # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
+    real_updates_tracking(a, learning_rate, gamma)
+    # steps 4 and 7: i_t into I_R, the transition into the tree model
+    learn_model(a)
+    # step 8: Algorithm 4, T planning updates per real step
+    for _ in range(planning_steps * a.state.shape[0]):
+        if not planning_update(a, rule, learning_rate, gamma, exploration_weight, unvisited_count):
+            return NON_FINITE_PLANNING_UPDATE
+    advance(a)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
+
+
 class TreeModelAlgorithm(TabularAlgorithm):
     """Base of ERTSQ and TreeDynaQ: Q-learning plus the tree model, I_R and T planning updates per real step.
 
@@ -151,6 +245,13 @@ class TreeModelAlgorithm(TabularAlgorithm):
     :param model_memory: the most samples the tree keeps (a FIFO ring; leaf statistics cover the stored ones)
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
     :param max_leaves: the tree stops splitting at this many leaves
+    :param planner: where the tree model, I_R and planning run: ``"inline"`` (in the learner's process),
+        ``"lockstep"`` (their own process, the learner waiting for each step's planning: results bit-identical to
+        inline) or ``"async"`` (their own process, planning while the learner acts; docs/planner.md)
+    :param planner_window: async: how many real steps planning may fall behind acting (>= n_envs)
+    :param planner_timeout: seconds the learner waits for the planner process before raising PlannerTimeoutError
+    :param planner_start_method: the multiprocessing start method or context of the planner process (None:
+        forkserver where available, else spawn)
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid and of the tree's root, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -180,6 +281,10 @@ class TreeModelAlgorithm(TabularAlgorithm):
         model_memory: int = 50_000,
         state_memory: int = 100_000,
         max_leaves: int = 4096,
+        planner: str = DEFAULT_PLANNER,
+        planner_window: int = 256,
+        planner_timeout: float = 30.0,
+        planner_start_method: str | BaseContext | None = None,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -203,6 +308,20 @@ class TreeModelAlgorithm(TabularAlgorithm):
         self.model_memory = check_int("model_memory", model_memory, 1)
         self.state_memory = check_int("state_memory", state_memory, 1)
         self.max_leaves = check_int("max_leaves", max_leaves, 1)
+        self.planner = check_choice("planner", planner, PLANNER_MODES)
+        self.planner_window = check_int("planner_window", planner_window, 1, MAX_PLANNER_WINDOW)
+        self.planner_timeout = check_real("planner_timeout", planner_timeout, 0.0, np.inf, low_open=True, high_open=True)
+        if isinstance(planner_start_method, BaseContext):
+            self._planner_context: BaseContext | None = planner_start_method
+            self.planner_start_method: str | None = planner_start_method.get_start_method()
+        else:
+            self._planner_context = None
+            methods = start_methods()
+            self.planner_start_method = (
+                None if planner_start_method is None else check_choice("planner_start_method", planner_start_method, methods)
+            )
+        self._planner: PlannerProcess | None = None
+        self._model_block: SharedBlock | None = None
         super().__init__(
             policy,
             env,
@@ -263,13 +382,14 @@ class TreeModelAlgorithm(TabularAlgorithm):
 
     @property
     def tree_model(self) -> TreeModel:
-        """The tree model, a view of this algorithm's live buffers (for introspection)."""
-        return self._component("tree", TreeModel)
+        """The tree model, a view of this algorithm's live buffers (for introspection); during ``learn()`` with
+        ``planner="async"``, a copy taken while the planner is paused."""
+        return self._snapshot("tree", TreeModel)
 
     @property
     def recorded_states(self) -> StateMemory:
-        """I_R, a view of this algorithm's live buffers."""
-        return self._component("recorded_states", StateMemory)
+        """I_R, a view of this algorithm's live buffers (a paused copy while an async planner runs)."""
+        return self._snapshot("recorded_states", StateMemory)
 
     def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
         grid = self.grid
@@ -282,3 +402,173 @@ class TreeModelAlgorithm(TabularAlgorithm):
             "mu": np.zeros(grid.n_dims),
             "next_point": np.zeros(grid.n_dims),
         }
+
+    # ------------------------------------------------------------------ the planner process (planner != "inline")
+    def _place_arrays(self) -> None:
+        self._stop_planner()
+        self._model_block = None
+        if self.planner == "inline":
+            return
+        from sb3_ertsq.common.shared_arrays import SharedBlock
+
+        # the Q-table and every learned array in one shared block that the planner process maps too
+        arrays = {"q_table": self.policy.q_table, **self.learner_state.views()}
+        block = SharedBlock.holding(arrays)
+        self.policy.arrays.register_buffer("q_table", th.from_numpy(block.arrays["q_table"]))
+        self.policy.q_table = block.arrays["q_table"]
+        for name in self.learner_state.views():
+            self.learner_state.register_buffer(name, th.from_numpy(block.arrays[name]))
+        self._model_block = block
+
+    def _ensure_planner(self, n_envs: int) -> PlannerProcess:
+        """The running planner process for ``n_envs`` env copies, started if needed (lazily, on ``learn()``)."""
+        from sb3_ertsq.common.planner_process import PlannerProcess, resolve_context
+        from sb3_ertsq.common.rng import seed_state
+
+        if self._planner is not None and (not self._planner.alive or self._planner.n_envs != n_envs):
+            self._stop_planner()
+        if self._planner is None:
+            if self.planner == "async" and self.planner_window < n_envs:
+                raise ValueError(
+                    f"planner_window={self.planner_window} is narrower than one step of the {n_envs} env copies: the "
+                    f"learner could never hand a step over; use planner_window >= {n_envs}"
+                )
+            assert self._model_block is not None
+            grid = self.grid
+            self._planner = PlannerProcess(
+                self.planner,
+                self._model_block,
+                (grid.low, grid.high, grid.bins),
+                self.state_memory,
+                n_envs,
+                grid.n_dims,
+                n_envs if self.planner == "lockstep" else self.planner_window,
+                self.planner_timeout,
+                resolve_context(self._planner_context or self.planner_start_method),
+                # async plans from its own PRNG stream (lockstep shares the learner's)
+                seed_state(None if self.seed is None else self.seed + 0x5EED),
+            )
+        return self._planner
+
+    def _bind_kernel(
+        self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
+    ) -> Callable[[], int]:
+        if self.planner == "inline":
+            return super()._bind_kernel(source, state, cell, actions)
+        from sb3_ertsq.common import planner_kernels as pk
+
+        _, (rule, steps, beta, gamma, epsilon, weight, unvisited) = self._step_kernel()
+        planner = self._ensure_planner(source.n_envs)
+        try:
+            planner.begin_learn((rule, steps, beta, gamma, weight, unvisited))
+        except BaseException:
+            self._stop_planner()
+            raise
+        arrays = {**self._step_arrays(source, state, cell, actions), **planner.channel.arrays}
+        struct = make_kernel_arrays(pk.ProcessLearnerArrays, arrays)
+        self._act = bind_kernel(pk.learner_act, struct, epsilon)
+        self._send = bind_kernel(pk.learner_step, struct, steps, beta, gamma, epsilon, planner.window, self.planner == "async")
+        return self._send
+
+    def _step_status(self, status: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
+        from sb3_ertsq.common import planner_kernels as pk
+
+        planner = self._planner
+        if planner is not None and status in (pk.BLOCKED, pk.HANDED_OVER):
+            while status == pk.BLOCKED:
+                planner.wait_for_room()
+                if planner.fault:
+                    break
+                status = self._send()
+            if status == pk.HANDED_OVER:
+                planner.wait_for_step()
+                if not planner.fault:
+                    self._act()
+            status = planner.fault or status
+            if status in (OK, pk.HANDED_OVER, pk.BLOCKED):
+                return
+        super()._step_status(status, source, cell, actions)
+
+    def _learning_ended(self) -> None:
+        planner = self._planner
+        if planner is None:
+            return
+        try:
+            planner.end_learn()
+        except BaseException as error:
+            self._learning_failed(error)
+            raise
+        self._fold_planner_stats()
+        if planner.fault:
+            self._learning_failed(None)
+            raise NonFiniteValueError(f"{describe_env(self.env)}: the planner refused {DESCRIPTIONS[planner.fault]}")
+
+    def _learning_failed(self, error: BaseException | None) -> None:
+        # Ctrl-C, a fault or a planner error: leave no process behind; the arrays stay in the learner's block
+        if self._planner is None:
+            return
+        self._fold_planner_stats()
+        self._stop_planner()
+        # a planner that died mid-update may have left the tree or I_R half-changed: check, and mend (model_repair)
+        from sb3_ertsq.common.model_repair import repair_state_memory, repair_tree
+
+        for done in (repair_tree(self._component("tree", TreeModel)), repair_state_memory(self.recorded_states)):
+            if done is not None and error is not None:
+                error.add_note(done)
+
+    def _fold_planner_stats(self) -> None:
+        """async: add the planner's own planning statistics to the model's (lockstep writes them in place)."""
+        if self._planner is not None and self.planner == "async":
+            taken = self._planner.take_planning_stats()
+            stats = self._array("stats")
+            stats[STAT_PLANNING_TD] += taken[STAT_PLANNING_TD]
+            stats[STAT_PLANNING_UPDATES] += taken[STAT_PLANNING_UPDATES]
+
+    def _stop_planner(self) -> None:
+        planner, self._planner = getattr(self, "_planner", None), None
+        if planner is not None:
+            planner.close()
+
+    def close(self) -> None:
+        """Stop the planner process, if one runs (a later ``learn()`` starts a new one); see the base class."""
+        self._stop_planner()
+
+    def _planning_concurrently(self) -> bool:
+        return self._planner is not None and self.planner == "async" and self._planner.learning
+
+    def planning_statistics(self, reset: bool = True) -> tuple[int, float]:
+        self._fold_planner_stats()
+        return super().planning_statistics(reset)
+
+    def dump_logs(self) -> None:
+        """The base class's logs, plus the planner process's (updates per real step, lag, the learner's waits)."""
+        if self._planner is not None and self._planner.learning:
+            for key, value in self._planner.statistics().items():
+                self.logger.record(key, value)
+        super().dump_logs()
+
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """Save the model (see the base class); an async planner is paused meanwhile, so the file is one moment's."""
+        with self._planner_paused():
+            super().save(path, exclude=exclude, include=include)
+
+    @contextlib.contextmanager
+    def _planner_paused(self) -> Iterator[None]:
+        planner = self._planner if self._planning_concurrently() else None
+        if planner is None:
+            yield
+            return
+        planner.pause()
+        try:
+            yield
+        finally:
+            planner.resume()
+
+    def _snapshot(self, prefix: str, kind: type[ComponentT]) -> ComponentT:
+        """The component itself, or a copy taken with the planner paused while an async planner changes it."""
+        component = self._component(prefix, kind)
+        if not self._planning_concurrently():
+            return component
+        with self._planner_paused():
+            arrays = {name: array.copy() for name, array in component.arrays().items()}
+        return kind.from_arrays(arrays, copy=False, validate=False, **component.config)

@@ -1,61 +1,16 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from multiprocessing.context import BaseContext
 from typing import Any
 
-import numba as nb
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.action_selection import select_action
 from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
-from sb3_ertsq.common.tree_layout import PLAN_COUNT, PLAN_COUNT_A
-from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, draw_recorded_state, learn_model, simulated_update
+from sb3_ertsq.common.tree_planning import DEFAULT_PLANNER, PLAN_EQ13, TreeModelAlgorithm, tree_planning_step
 from sb3_ertsq.common.validation import check_real
-
-
-@nb.njit(cache=True, error_model="numpy")
-def erts_q_step(
-    a: Any,
-    planning_steps: int,
-    learning_rate: float,
-    gamma: float,
-    exploration_rate: float,
-    exploration_weight: float,
-    unvisited_count: float,
-) -> int:
-    """One real step of ERTS-Q over the arrays ``a`` (a :class:`TreePlanningArrays`); returns a fault code or 0."""
-    fault = step_fault(a, learning_rate, gamma)
-    if fault:
-        return fault
-    # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
-    real_updates_tracking(a, learning_rate, gamma)
-    # steps 4 and 7: i_t into I_R, the transition into the tree model
-    learn_model(a)
-    # step 8: Algorithm 4, T planning updates per real step
-    for _ in range(planning_steps * a.state.shape[0]):
-        # Algorithm 4, step 2: i_t drawn from I_R
-        row, leaf, s = draw_recorded_state(a)
-        # step 3: the action selection function, eq. 13
-        action = select_action(
-            a.delta_q[s],
-            a.tree_node_int,
-            leaf,
-            PLAN_COUNT_A,
-            a.tree_node_int[leaf, PLAN_COUNT],
-            exploration_weight,
-            unvisited_count,
-            a.rng,
-        )
-        # steps 4-6
-        if not simulated_update(a, row, leaf, s, action, learning_rate, gamma):
-            return NON_FINITE_PLANNING_UPDATE
-    advance(a)
-    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
-    return OK
 
 
 class ERTSQ(TreeModelAlgorithm):
@@ -83,6 +38,11 @@ class ERTSQ(TreeModelAlgorithm):
     :param model_memory: the most samples the tree keeps (a FIFO ring; leaf statistics cover the stored ones)
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
     :param max_leaves: the tree stops splitting at this many leaves
+    :param planner: ``"inline"``, ``"lockstep"`` or ``"async"``: where the tree model, I_R and planning run
+        (:class:`~sb3_ertsq.common.tree_planning.TreeModelAlgorithm`, docs/planner.md)
+    :param planner_window: async: how many real steps planning may fall behind acting (>= n_envs)
+    :param planner_timeout: seconds the learner waits for the planner process before raising PlannerTimeoutError
+    :param planner_start_method: the multiprocessing start method or context of the planner process
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid and of the tree's root, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -112,6 +72,10 @@ class ERTSQ(TreeModelAlgorithm):
         model_memory: int = 50_000,
         state_memory: int = 100_000,
         max_leaves: int = 4096,
+        planner: str = DEFAULT_PLANNER,
+        planner_window: int = 256,
+        planner_timeout: float = 30.0,
+        planner_start_method: str | BaseContext | None = None,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -139,6 +103,10 @@ class ERTSQ(TreeModelAlgorithm):
             model_memory=model_memory,
             state_memory=state_memory,
             max_leaves=max_leaves,
+            planner=planner,
+            planner_window=planner_window,
+            planner_timeout=planner_timeout,
+            planner_start_method=planner_start_method,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -152,7 +120,8 @@ class ERTSQ(TreeModelAlgorithm):
         )
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return erts_q_step, (
+        return tree_planning_step, (
+            PLAN_EQ13,
             self.planning_steps,
             self.beta,
             self.gamma,

@@ -3,36 +3,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-import numba as nb
-
-from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking, step_fault
-from sb3_ertsq.common.rng import randint
-from sb3_ertsq.common.tree_planning import TreeModelAlgorithm, draw_recorded_state, learn_model, simulated_update
-
-
-@nb.njit(cache=True, error_model="numpy")
-def tree_dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> int:
-    """One real step of tree-based Dyna-Q over the arrays ``a`` (a :class:`TreePlanningArrays`); a fault code or 0."""
-    fault = step_fault(a, learning_rate, gamma)
-    if fault:
-        return fault
-    # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ
-    real_updates_tracking(a, learning_rate, gamma)
-    # steps 4 and 7: i_t into I_R, the transition into the tree model
-    learn_model(a)
-    # step 8: T planning updates per real step
-    for _ in range(planning_steps * a.state.shape[0]):
-        # Algorithm 4, step 2: i_t drawn from I_R
-        row, leaf, s = draw_recorded_state(a)
-        # step 3 of ref. [27]: a uniformly random action
-        action = randint(a.rng, a.q.shape[1])
-        # steps 4-6
-        if not simulated_update(a, row, leaf, s, action, learning_rate, gamma):
-            return NON_FINITE_PLANNING_UPDATE
-    advance(a)
-    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
-    return OK
+from sb3_ertsq.common.tree_planning import PLAN_RANDOM, TreeModelAlgorithm, tree_planning_step
 
 
 class TreeDynaQ(TreeModelAlgorithm):
@@ -46,4 +17,4 @@ class TreeDynaQ(TreeModelAlgorithm):
     """
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return tree_dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)
+        return tree_planning_step, (PLAN_RANDOM, self.planning_steps, self.beta, self.gamma, self.exploration_rate, 0.0, 0.0)

@@ -1,0 +1,417 @@
+"""The TreeModel replay component in its own process: ``planner="lockstep"`` and ``"async"`` (docs/planner.md).
+
+- lockstep gives inline's run bit for bit (Q, tree, I_R, PRNG state, episodes) on both envs, 1 and 4 env copies,
+  under every start method, and after a save / load in the middle;
+- async makes exactly T planning updates per real step by the end of ``learn()``, logs its ratio, lag and waits, and
+  learns;
+- the process starts lazily, survives many ``learn()`` calls and stops on ``close()``, ``with``, garbage collection
+  and interpreter exit;
+- faults: the planner killed, raising, stopped; the learner killed; Ctrl-C — each with a hard watchdog, and no
+  process or shared-memory segment left behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import hashlib
+import multiprocessing as mp
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+
+from sb3_ertsq import ERTSQ, TreeDynaQ
+from sb3_ertsq.common.planner_process import PlannerError, PlannerTimeoutError
+from sb3_ertsq.common.shared_arrays import SharedBlock, SharedMemoryError, available_memory
+from sb3_ertsq.envs import NATIVE_VEC_ENVS
+
+pytestmark = pytest.mark.timeout(300, method="thread")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def digest(model: Any) -> str:
+    """Everything learnt: the Q-table and every learner array (tree, I_R, ΔQ, PRNG state, statistics)."""
+    sha = hashlib.sha256(np.ascontiguousarray(model.q_table).tobytes())
+    for name, array in sorted(model.learner_state.views().items()):
+        sha.update(name.encode() + np.ascontiguousarray(array).tobytes())
+    sha.update(repr([(info["r"], info["l"]) for info in model.ep_info_buffer]).encode())
+    return sha.hexdigest()
+
+
+def vec_env(env_id: str, n_envs: int, seed: int) -> Any:
+    """The built-in env with ``n_envs`` copies (its native VecEnv), seeded."""
+    return NATIVE_VEC_ENVS[env_id](n_envs=n_envs, seed=seed)
+
+
+def shm_entries() -> set[str]:
+    """Shared-memory segments in /dev/shm (not the POSIX semaphores that other tests' locks create meanwhile)."""
+    names = os.listdir("/dev/shm") if os.path.isdir("/dev/shm") else []
+    return {name for name in names if not name.startswith("sem.")}
+
+
+def planner_children() -> list[Any]:
+    return [p for p in mp.active_children() if p.name == "sb3_ertsq-planner"]
+
+
+def gone(pid: int, within: float) -> bool:
+    """Whether process ``pid`` has ended (or is a zombie awaiting its parent) within ``within`` seconds."""
+    deadline = time.monotonic() + within
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as handle:
+                if handle.read().split(")")[-1].split()[0] == "Z":
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.fixture(autouse=True)
+def no_leftovers():
+    """No planner process and no /dev/shm entry survive a test."""
+    before = shm_entries()
+    yield
+    gc.collect()
+    assert not planner_children(), "a planner process outlived its test"
+    assert shm_entries() <= before, f"left in /dev/shm: {shm_entries() - before}"
+
+
+# ---------------------------------------------------------------------------------------------- lockstep == inline
+@pytest.mark.parametrize(
+    "cls, env_id, n_envs",
+    [
+        (ERTSQ, "MazeEnv-v0", 1),
+        (ERTSQ, "MazeEnv-v0", 4),
+        (ERTSQ, "MountainCarEnv-v0", 1),
+        (ERTSQ, "MountainCarEnv-v0", 4),
+        (TreeDynaQ, "MazeEnv-v0", 4),
+        (TreeDynaQ, "MountainCarEnv-v0", 1),
+    ],
+)
+def test_lockstep_equals_inline(cls, env_id, n_envs):
+    """After the same seeded learn() calls, lockstep's arrays are inline's, bit for bit."""
+    results = {}
+    for planner in ("inline", "lockstep"):
+        with cls(vec_env(env_id, n_envs, 11), seed=11, planning_steps=7, planner=planner) as model:
+            model.learn(3000)
+            model.learn(2000, reset_num_timesteps=False)
+            results[planner] = digest(model)
+            assert model.tree_model.n_leaves > 1
+    assert results["lockstep"] == results["inline"]
+
+
+@pytest.mark.parametrize("method", [m for m in ("fork", "forkserver", "spawn") if m in mp.get_all_start_methods()])
+def test_lockstep_equals_inline_under_every_start_method(method, tmp_path):
+    # in a fresh single-threaded interpreter: fork is refused where other threads run (this test's watchdog is one)
+    result = _run_script(
+        tmp_path,
+        f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_planner import digest, vec_env
+        from sb3_ertsq import ERTSQ
+        if __name__ == "__main__":
+            inline = ERTSQ(vec_env("MazeEnv-v0", 2, 5), seed=5, planner="inline")
+            inline.learn(4000)
+            with ERTSQ(vec_env("MazeEnv-v0", 2, 5), seed=5, planner="lockstep", planner_start_method={method!r}) as model:
+                model.learn(4000)
+                print(model._planner.process._popen.method, digest(model) == digest(inline))
+        """,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == [method, "True"]
+
+
+def test_fork_is_refused_while_other_threads_run():
+    model = ERTSQ("MazeEnv-v0", planner="lockstep", planner_start_method="fork")
+    with pytest.raises(PlannerError, match=r"cannot fork the planner process: \d+ threads run"):
+        model.learn(100)
+
+
+def test_a_users_multiprocessing_context_is_used():
+    context = mp.get_context("spawn")
+    with ERTSQ("MazeEnv-v0", seed=1, planner="lockstep", planner_start_method=context) as model:
+        model.learn(500)
+        assert model.planner_start_method == "spawn"
+        assert model._planner.process._popen.method == "spawn"  # type: ignore[union-attr]
+
+
+def test_lockstep_resumed_from_a_save_equals_the_uninterrupted_run(tmp_path):
+    uninterrupted = ERTSQ("MountainCarEnv-v0", seed=3, planner="lockstep")
+    uninterrupted.learn(4000)
+    uninterrupted.learn(4000, reset_num_timesteps=False)
+    expected = digest(uninterrupted)
+    uninterrupted.close()
+
+    first = ERTSQ("MountainCarEnv-v0", seed=3, planner="lockstep")
+    first.learn(4000)
+    first.save(tmp_path / "model.zip")
+    resumed = ERTSQ.load(tmp_path / "model.zip", env=first.get_env(), force_reset=False)
+    resumed._last_obs = first._last_obs  # the same env goes on from where it was
+    first.close()
+    assert resumed.planner == "lockstep" and resumed._planner is None
+    resumed.learn(4000, reset_num_timesteps=False)
+    assert resumed._planner is not None and resumed._planner.alive  # the loaded model restarted its planner
+    assert digest(resumed) == expected
+    resumed.close()
+
+
+# ---------------------------------------------------------------------------------------------- async
+def test_async_plans_t_updates_per_real_step_and_logs_it(tmp_path):
+    with ERTSQ("MazeEnv-v0", seed=2, planning_steps=6, planner="async", planner_window=64) as model:
+        model.set_logger(configure(str(tmp_path), ["csv"]))
+        model.learn(30_000, log_interval=1)
+        model.logger.close()
+        planner = model._planner
+        assert planner is not None
+        counters, pk = planner.counters, planner.pk
+        # after the drain of learn(): exactly T planning updates per real step, the ring fully consumed
+        assert counters[pk.INSERTED] == counters[pk.CONSUMED] == 30_000
+        assert counters[pk.PLANNED] == 6 * 30_000
+        stats = planner.statistics()
+        assert stats["planner/updates_per_step"] == 6.0
+        assert 0.0 <= stats["planner/learner_wait_fraction"] < 1.0
+        header = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+        for key in ("planner/updates_per_step", "planner/lag_steps", "planner/learner_wait_fraction"):
+            assert key in header
+        lags = [float(x) for x in _column(tmp_path / "progress.csv", "planner/lag_steps") if x]
+        assert lags and max(lags) <= 64  # never more than the window behind
+        # the planner's own statistics reach the model (and the default LearnerStatsCallback that logs them)
+        logged = [float(x) for x in _column(tmp_path / "progress.csv", "planning/updates") if x]
+        assert logged == sorted(logged) and max(logged) > 0.5 * 6 * 30_000
+        assert model.tree_model.n_leaves > 1 and len(model.recorded_states) > 100
+        assert np.all(np.isfinite(model.q_table)) and np.any(model.q_table != 0)
+
+
+def _column(path: Path, key: str) -> list[str]:
+    lines = path.read_text().splitlines()
+    index = lines[0].split(",").index(key)
+    return [line.split(",")[index] for line in lines[1:]]
+
+
+def test_async_save_during_learning_is_one_moments_state(tmp_path):
+    """A checkpoint saved by a callback while the planner runs loads (its tree is sound)."""
+
+    class Checkpoint(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps % 5000 == 0:
+                self.model.save(tmp_path / f"at_{self.num_timesteps}.zip")
+            return True
+
+    with ERTSQ("MazeEnv-v0", seed=4, planning_steps=15, planner="async") as model:
+        model.learn(20_000, callback=Checkpoint())
+    for path in sorted(tmp_path.glob("at_*.zip")):
+        loaded = ERTSQ.load(path, planner="inline")  # validated: a torn tree would be refused
+        assert loaded.tree_model.n_leaves >= 1
+
+
+def test_too_narrow_window_is_refused():
+    model = ERTSQ(vec_env("MazeEnv-v0", 4, 0), planner="async", planner_window=2)
+    with pytest.raises(ValueError, match=r"planner_window=2 is narrower than one step of the 4 env copies"):
+        model.learn(100)
+    model.close()
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"planner": "thread"}, "planner must be one of 'inline', 'lockstep', 'async', got 'thread'"),
+        ({"planner_window": 0}, "planner_window"),
+        ({"planner_timeout": 0.0}, "planner_timeout"),
+        ({"planner_start_method": "telepathy"}, "planner_start_method"),
+    ],
+)
+def test_bad_planner_arguments_are_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ERTSQ("MazeEnv-v0", **kwargs)
+
+
+# ---------------------------------------------------------------------------------------------- lifecycle
+def test_lazy_start_many_learns_close_and_with():
+    model = ERTSQ("MazeEnv-v0", seed=0, planner="async")
+    assert model._planner is None and not planner_children()  # nothing until learn()
+    model.learn(1000)
+    pid = model._planner.process.pid
+    for _ in range(3):
+        model.learn(1000, reset_num_timesteps=False)
+        assert model._planner.process.pid == pid  # the same process across learn() calls
+    model.close()
+    assert gone(pid, 5.0) and model._planner is None
+    model.learn(500)  # usable after close: a new planner
+    assert model._planner.process.pid != pid
+    with model:
+        pass
+    assert model._planner is None
+
+
+def test_garbage_collection_stops_the_planner():
+    model = ERTSQ("MazeEnv-v0", seed=0, planner="lockstep")
+    model.learn(500)
+    pid = model._planner.process.pid
+    del model
+    gc.collect()
+    assert gone(pid, 5.0)
+
+
+def _run_script(tmp_path: Path, body: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    script = tmp_path / "script.py"
+    script.write_text(textwrap.dedent(body))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_interpreter_exit_stops_the_planner_without_warnings(tmp_path):
+    result = _run_script(
+        tmp_path,
+        """
+        from sb3_ertsq import ERTSQ
+        if __name__ == "__main__":
+            model = ERTSQ("MazeEnv-v0", seed=0, planner="async")
+            model.learn(2000)
+            print(model._planner.process.pid, flush=True)
+        """,
+    )
+    assert result.returncode == 0, result.stderr
+    assert gone(int(result.stdout.split()[-1]), 5.0)
+    assert "resource_tracker" not in result.stderr and "Warning" not in result.stderr, result.stderr
+
+
+# ---------------------------------------------------------------------------------------------- faults
+class KillPlanner(BaseCallback):
+    """Sends ``sig`` to the planner process at timestep ``at``; records when."""
+
+    def __init__(self, at: int, sig: int) -> None:
+        super().__init__()
+        self.at, self.sig, self.sent_at = at, sig, 0.0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps == self.at:
+            os.kill(self.model._planner.process.pid, self.sig)  # type: ignore[attr-defined]
+            self.sent_at = time.monotonic()
+        return True
+
+
+@pytest.mark.parametrize("planner", ["lockstep", "async"])
+def test_planner_killed_mid_learn(planner, tmp_path):
+    model = ERTSQ("MazeEnv-v0", seed=1, planning_steps=15, planner=planner)
+    model.learn(2000)
+    killer = KillPlanner(at=7000, sig=signal.SIGKILL)
+    with pytest.raises(PlannerError, match=r"planner process \(pid \d+\) was killed by signal 9"):
+        model.learn(10**7, callback=killer, reset_num_timesteps=False)
+    assert time.monotonic() - killer.sent_at < 2.0
+    assert model._planner is None
+    assert np.all(np.isfinite(model.q_table)) and np.any(model.q_table != 0)  # the Q-table is intact
+    model.save(tmp_path / "after.zip")
+    again = ERTSQ.load(tmp_path / "after.zip", env="MazeEnv-v0")
+    np.testing.assert_array_equal(again.q_table, model.q_table)
+    again.learn(2000)  # trains on, with a new planner
+    again.close()
+    model.close()
+
+
+def test_an_exception_in_the_planner_is_raised_with_its_traceback():
+    model = ERTSQ("MazeEnv-v0", seed=1, planner="lockstep")
+    model.learn(500)
+    model._planner.conn.send(("no such message",))  # the planner raises ValueError on it
+    with pytest.raises(PlannerError, match=r"(?s)raised an exception.*Traceback.*ValueError: unknown message"):
+        model.learn(500)
+    model.close()
+
+
+@pytest.mark.parametrize("planner", ["lockstep", "async"])
+@pytest.mark.parametrize("when", ["mid-learn", "between learn() calls"])
+def test_a_stopped_planner_times_out(planner, when):
+    model = ERTSQ("MazeEnv-v0", seed=1, planner=planner, planner_timeout=1.0, planner_window=16)
+    model.learn(500)
+    pid = model._planner.process.pid
+    stopper = KillPlanner(at=3000 if when == "mid-learn" else -1, sig=signal.SIGSTOP)
+    if when != "mid-learn":
+        os.kill(pid, signal.SIGSTOP)
+    start = time.monotonic()
+    try:
+        with pytest.raises(PlannerTimeoutError, match=r"(made no progress|did not answer) within 1 s|for 1 s"):
+            model.learn(10**6, callback=stopper)
+        # the deadline, then at most the stop stages (2 s grace, 1 s after SIGTERM, SIGKILL)
+        assert time.monotonic() - start < 1.0 + 3.0 + 3.0
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGCONT)
+    assert gone(pid, 5.0) and model._planner is None
+    model.learn(500)  # a new planner
+    model.close()
+
+
+def test_an_orphaned_planner_exits_when_its_learner_is_killed(tmp_path):
+    script = tmp_path / "learner.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import sys
+            from stable_baselines3.common.callbacks import BaseCallback
+            from sb3_ertsq import ERTSQ
+
+            class Announce(BaseCallback):
+                def _on_step(self):
+                    if self.num_timesteps == 1000:
+                        print(self.model._planner.process.pid, flush=True)
+                    return True
+
+            if __name__ == "__main__":
+                ERTSQ("MazeEnv-v0", planner=sys.argv[1]).learn(10**9, callback=Announce())
+            """
+        )
+    )
+    for planner in ("lockstep", "async"):
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        with subprocess.Popen([sys.executable, str(script), planner], stdout=subprocess.PIPE, text=True, env=env) as learner:
+            assert learner.stdout is not None
+            pid = int(learner.stdout.readline())
+            learner.kill()
+            learner.wait(timeout=10)
+        assert gone(pid, 5.0), f"the {planner} planner outlived its learner"
+
+
+@pytest.mark.parametrize("planner", ["lockstep", "async"])
+def test_ctrl_c_leaves_no_process_and_a_savable_model(planner, tmp_path):
+    class Interrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps == 3000:
+                os.kill(os.getpid(), signal.SIGINT)
+            return True
+
+    model = ERTSQ("MazeEnv-v0", seed=2, planner=planner)
+    with pytest.raises(KeyboardInterrupt):
+        model.learn(10**7, callback=Interrupt())
+    assert model._planner is None and not planner_children()
+    assert 3000 <= model.num_timesteps < 10**7
+    model.save(tmp_path / "interrupted.zip")
+    ERTSQ.load(tmp_path / "interrupted.zip").tree_model.validate()
+
+
+def test_shared_memory_that_cannot_be_reserved_is_a_clear_error():
+    too_many = int(min(available_memory(), 1 << 50) // 8) * 2
+    with pytest.raises(SharedMemoryError, match=r"could not reserve .* MB of shared memory .* planner='inline'"):
+        SharedBlock.create({"huge": (np.dtype(np.float64), (too_many,))})
+
+
+def test_shared_block_layout_and_attach():
+    """Arrays land on their own cache lines; a second mapping of the descriptor sees the same memory."""
+    block = SharedBlock.holding({"a": np.arange(3.0), "b": np.ones((2, 5), dtype=np.int64), "c": np.zeros(0)})
+    offsets = [offset for *_, offset in block.layout.entries]
+    assert all(offset % 64 == 0 for offset in offsets) and len(set(offsets)) == 3
+    other = SharedBlock.attach(os.dup(block.fd), block.layout)
+    other.arrays["b"][1, 2] = 42
+    assert block.arrays["b"][1, 2] == 42 and block.arrays["a"].tolist() == [0.0, 1.0, 2.0]
+    other.close()
+    block.close()
