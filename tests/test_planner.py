@@ -342,8 +342,8 @@ def test_a_stopped_planner_times_out(planner, when):
     try:
         with pytest.raises(PlannerTimeoutError, match=r"(made no progress|did not answer) within 1 s|for 1 s"):
             model.learn(10**6, callback=stopper)
-        # the deadline, then at most the stop stages (2 s grace, 1 s after SIGTERM, SIGKILL)
-        assert time.monotonic() - start < 1.0 + 3.0 + 3.0
+        # the deadline, then SIGKILL at once (a stopped planner would only use up the grace periods)
+        assert time.monotonic() - start < 1.0 + 1.5
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)
@@ -415,3 +415,46 @@ def test_shared_block_layout_and_attach():
     assert block.arrays["b"][1, 2] == 42 and block.arrays["a"].tolist() == [0.0, 1.0, 2.0]
     other.close()
     block.close()
+
+
+# ---------------------------------------------------------------------------------------------- the scripts
+@pytest.mark.slow
+def test_fault_injection_script_quick(tmp_path):
+    """scripts/planner_faults.py with one trial per mode and fault: every fault a clear error, nothing leaked."""
+    output = tmp_path / "planner.md"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "planner_faults.py"), "--trials", "1", "--output", str(output)],
+        capture_output=True,
+        text=True,
+        timeout=280,
+        env=env,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr[-3000:]
+    rows = [
+        line.split(" | ")
+        for line in output.read_text().splitlines()
+        if line.startswith("| lockstep") or line.startswith("| async")
+    ]
+    assert len(rows) == 4
+    for row in rows:
+        assert row[3] == "1" and row[5:9] == ["0", "0", "0", "0"]  # a clear error; no hang, crash or leak
+
+
+@pytest.mark.slow
+def test_planner_benchmark_quick(tmp_path):
+    """benchmarks/bench_planner.py --quick writes a speed row per case and mode and the sample-efficiency rows."""
+    output = tmp_path / "bench.md"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_planner.py"), "--quick", "--output", str(output)],
+        capture_output=True,
+        text=True,
+        timeout=280,
+        env=env,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    text = output.read_text()
+    for mode in ("inline", "lockstep", "async"):
+        assert text.count(f"| {mode} |") >= 3
+    assert text.count("/ inline |") == 6

@@ -200,15 +200,16 @@ def start_methods() -> tuple[str, ...]:
     return tuple(mp.get_all_start_methods())
 
 
-def _shutdown(process: BaseProcess, conn: Connection, blocks: list[SharedBlock]) -> None:
-    """Stop the planner in bounded stages, then drop the learner's descriptors of the channel (finalizer-safe)."""
-    if process.is_alive():
+def _shutdown(process: BaseProcess, conn: Connection, blocks: list[SharedBlock], graceful: bool = True) -> None:
+    """Stop the planner in bounded stages (only SIGKILL when not ``graceful``), then drop the learner's descriptors
+    of the channel (finalizer-safe)."""
+    if graceful and process.is_alive():
         try:
             conn.send(("stop",))
         except OSError:
             pass
         process.join(STOP_GRACE_S)
-    if process.is_alive():
+    if graceful and process.is_alive():
         process.terminate()
         process.join(TERMINATE_GRACE_S)
     if process.is_alive():
@@ -447,6 +448,10 @@ class PlannerProcess:
     def alive(self) -> bool:
         return self._finalizer.alive and self.process.is_alive()
 
-    def close(self) -> None:
-        """Stop the process (a stop message and 2 s, SIGTERM and 1 s, then SIGKILL) and drop the channel."""
-        self._finalizer()
+    def close(self, graceful: bool = True) -> None:
+        """Stop the process (a stop message and 2 s, SIGTERM and 1 s, then SIGKILL) and drop the channel.
+
+        Not ``graceful``: SIGKILL at once (a planner that stopped answering would only use up the grace periods).
+        """
+        if self._finalizer.detach() is not None:
+            _shutdown(self.process, self.conn, [self.channel], graceful)

@@ -461,8 +461,8 @@ class TreeModelAlgorithm(TabularAlgorithm):
         planner = self._ensure_planner(source.n_envs)
         try:
             planner.begin_learn((rule, steps, beta, gamma, weight, unvisited))
-        except BaseException:
-            self._stop_planner()
+        except BaseException as error:
+            self._learning_failed(error)
             raise
         arrays = {**self._step_arrays(source, state, cell, actions), **planner.channel.arrays}
         struct = make_kernel_arrays(pk.ProcessLearnerArrays, arrays)
@@ -507,8 +507,10 @@ class TreeModelAlgorithm(TabularAlgorithm):
         # Ctrl-C, a fault or a planner error: leave no process behind; the arrays stay in the learner's block
         if self._planner is None:
             return
+        from sb3_ertsq.common.planner_process import PlannerTimeoutError
+
         self._fold_planner_stats()
-        self._stop_planner()
+        self._stop_planner(graceful=not isinstance(error, PlannerTimeoutError))
         # a planner that died mid-update may have left the tree or I_R half-changed: check, and mend (model_repair)
         from sb3_ertsq.common.model_repair import repair_state_memory, repair_tree
 
@@ -524,10 +526,10 @@ class TreeModelAlgorithm(TabularAlgorithm):
             stats[STAT_PLANNING_TD] += taken[STAT_PLANNING_TD]
             stats[STAT_PLANNING_UPDATES] += taken[STAT_PLANNING_UPDATES]
 
-    def _stop_planner(self) -> None:
+    def _stop_planner(self, graceful: bool = True) -> None:
         planner, self._planner = getattr(self, "_planner", None), None
         if planner is not None:
-            planner.close()
+            planner.close(graceful)
 
     def close(self) -> None:
         """Stop the planner process, if one runs (a later ``learn()`` starts a new one); see the base class."""
