@@ -256,6 +256,10 @@ def run_tests(copy: Path, cache: Path, workers: int) -> tuple[bool, str]:
     failed = [line for line in lines if line.startswith(("FAILED", "ERROR"))]
     timed_out = [line for line in (result.stdout + result.stderr).splitlines() if "Timeout" in line and "+++" in line]
     evidence = failed[0] if failed else (timed_out[0].strip("+ ") if timed_out else (lines[-1] if lines else ""))
+    if result.returncode != 0 and copy.name == "unmutated":
+        # the unmutated package must pass: show why it did not (the error lines and the output's end)
+        errors = [line for line in lines if line.startswith("E ")][:20]
+        evidence += "\n" + "\n".join(errors + lines[-40:] + result.stderr.strip().splitlines()[-20:])
     return result.returncode == 0, evidence
 
 

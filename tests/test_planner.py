@@ -54,9 +54,12 @@ def vec_env(env_id: str, n_envs: int, seed: int) -> Any:
 
 
 def shm_entries() -> set[str]:
-    """Shared-memory segments in /dev/shm (not the POSIX semaphores that other tests' locks create meanwhile)."""
+    """Segments in /dev/shm that a planner could leave: Python's shared_memory names (``psm_*``) and ours.
+
+    (Other tests running in parallel create and remove semaphores and segments of their own meanwhile.)
+    """
     names = os.listdir("/dev/shm") if os.path.isdir("/dev/shm") else []
-    return {name for name in names if not name.startswith("sem.")}
+    return {name for name in names if name.startswith("psm_") or "sb3_ertsq" in name}
 
 
 def planner_children() -> list[Any]:

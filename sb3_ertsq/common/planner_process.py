@@ -378,17 +378,12 @@ class PlannerProcess:
         c, pk = self.counters, self.pk
         self._at_learn_start = (int(c[pk.INSERTED]), int(c[pk.PLANNED]), time.perf_counter_ns())
 
-    def wait_for_room(self) -> None:
-        """async: wait until the rate limiter lets the learner hand over its next step."""
+    def wait_for_progress(self) -> None:
+        """async: wait until the planner has learnt or planned more (the learner's step was BLOCKED by the rate limiter
+        or a full ring; either way the planner owes work, so progress comes unless it died or stopped)."""
         c, pk = self.counters, self.pk
-        n, capacity, window = self.n_envs, self.channel.arrays["ring_actions"].shape[0], self.window
-        steps = self.hyperparameters[1]
-
-        def room() -> bool:
-            inserted = c[pk.INSERTED]
-            return inserted + n - c[pk.CONSUMED] <= capacity and steps * (inserted + n - window) <= c[pk.PLANNED]
-
-        self.wait_until(room, "room in the rate limiter")
+        before = int(c[pk.CONSUMED]) + int(c[pk.PLANNED])
+        self.wait_until(lambda: c[pk.CONSUMED] + c[pk.PLANNED] != before, "room in the rate limiter")
 
     def wait_for_step(self) -> None:
         """Wait until every handed-over transition is learnt and its T planning updates are made."""

@@ -475,17 +475,18 @@ class TreeModelAlgorithm(TabularAlgorithm):
 
         planner = self._planner
         if planner is not None and status in (pk.BLOCKED, pk.HANDED_OVER):
-            while status == pk.BLOCKED:
-                planner.wait_for_room()
-                if planner.fault:
-                    break
+            # async: the rate limiter held the step back (nothing was done): wait for the planner, then try again
+            while status == pk.BLOCKED and not planner.fault:
+                planner.wait_for_progress()
                 status = self._send()
-            if status == pk.HANDED_OVER:
+            # lockstep: the step is with the planner; once its model update and T planning updates are made, act
+            if status == pk.HANDED_OVER and not planner.fault:
                 planner.wait_for_step()
                 if not planner.fault:
                     self._act()
+                    status = OK
             status = planner.fault or status
-            if status in (OK, pk.HANDED_OVER, pk.BLOCKED):
+            if status == OK:
                 return
         super()._step_status(status, source, cell, actions)
 
