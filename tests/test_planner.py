@@ -335,8 +335,9 @@ def test_an_exception_in_the_planner_is_raised_with_its_traceback():
 @pytest.mark.parametrize("planner", ["lockstep", "async"])
 @pytest.mark.parametrize("when", ["mid-learn", "between learn() calls"])
 def test_a_stopped_planner_times_out(planner, when):
-    model = ERTSQ("MazeEnv-v0", seed=1, planner=planner, planner_timeout=1.0, planner_window=16)
+    model = ERTSQ("MazeEnv-v0", seed=1, planner=planner, planner_window=16)
     model.learn(500)
+    model.planner_timeout = 1.0  # from the next learn() on (the first one kept the default, as a loaded machine may need)
     pid = model._planner.process.pid
     stopper = KillPlanner(at=3000 if when == "mid-learn" else -1, sig=signal.SIGSTOP)
     if when != "mid-learn":

@@ -366,11 +366,13 @@ class PlannerProcess:
         return int(self.counters[self.pk.PLANNER_FAULT])
 
     # ---------------------------------------------------------------- learn() and the step
-    def begin_learn(self, hyperparameters: tuple[Any, ...]) -> None:
-        """Tell the planner the hyperparameters of this ``learn()`` call: (rule, T, β, γ, λ, ν)."""
+    def begin_learn(self, hyperparameters: tuple[Any, ...], timeout: float) -> None:
+        """Tell the planner the hyperparameters of this ``learn()`` call: (rule, T, β, γ, λ, ν); ``timeout`` is the
+        model's ``planner_timeout`` now (it may have been changed since the planner started)."""
         if not self.process.is_alive():
             raise self._death()
         self.hyperparameters = hyperparameters
+        self.timeout = timeout
         self.conn.send(("learn", hyperparameters))
         self._expect("learning", self.timeout, "starting to learn")
         self._learning = True

@@ -460,7 +460,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
         _, (rule, steps, beta, gamma, epsilon, weight, unvisited) = self._step_kernel()
         planner = self._ensure_planner(source.n_envs)
         try:
-            planner.begin_learn((rule, steps, beta, gamma, weight, unvisited))
+            planner.begin_learn((rule, steps, beta, gamma, weight, unvisited), self.planner_timeout)
         except BaseException as error:
             self._learning_failed(error)
             raise
