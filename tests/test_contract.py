@@ -261,6 +261,29 @@ def test_same_seed_same_run(algo, make_env):
     assert runs[0][1] == runs[1][1]
 
 
+@pytest.mark.parametrize("make_env", [lambda: "MazeEnv-v0", lambda: make_vec_env("MountainCarEnv-v0", n_envs=2, seed=4)])
+def test_continuing_equals_one_call(algo, make_env):
+    """learn(a) then learn(b, reset_num_timesteps=False) is learn(a + b), bit for bit (the pending actions carry over)."""
+    runs = []
+    for budgets in ((6000,), (2000, 4000), (1000, 3000, 2000)):
+        model = algo("TabularPolicy", make_env(), seed=7)
+        for i, budget in enumerate(budgets):
+            model.learn(budget, reset_num_timesteps=i == 0, log_interval=None)
+        runs.append((model.get_parameters(), [(e["r"], e["l"]) for e in model.ep_info_buffer], model.num_timesteps))
+    for other in runs[1:]:
+        assert same_arrays(runs[0][0], other[0])
+        assert runs[0][1:] == other[1:]
+
+
+def test_a_new_env_drops_the_carried_over_actions(algo):
+    """The carried-over actions belong to the old env's observation: set_env drops them."""
+    model = algo("MazeEnv-v0", seed=3)
+    model.learn(500)
+    assert model._pending_actions is not None and model._pending_actions[0] is model._last_obs
+    model.set_env("MazeEnv-v0")
+    assert model._pending_actions is None
+
+
 def test_set_env_and_get_env(algo):
     """set_env accepts a compatible env (discretized with the model's grid) and refuses another grid."""
     model = algo("MazeEnv-v0", seed=0)

@@ -171,6 +171,8 @@ class TabularAlgorithm(BaseAlgorithm):
     def _transient_reset(self) -> None:
         self._source: TransitionSource | None = None
         self._source_env: VecEnv | None = None
+        # (the observation, the actions chosen for it) when the last learn() ended after a whole step
+        self._pending_actions: tuple[Any, np.ndarray] | None = None
 
     def _setup_model(self) -> None:
         if not hasattr(self, "_grid_bins"):
@@ -329,7 +331,9 @@ class TabularAlgorithm(BaseAlgorithm):
         :param callback: an SB3 callback, a list of them, or None
         :param log_interval: dump the logs every ``log_interval`` episodes (>= 1; None: never)
         :param tb_log_name: the TensorBoard run name (default: the algorithm's class name)
-        :param reset_num_timesteps: start the step counter (and the env) afresh
+        :param reset_num_timesteps: start the step counter (and the env) afresh; False goes on where the last call
+            stopped: ``learn(a)`` then ``learn(b, reset_num_timesteps=False)`` is ``learn(a + b)`` bit for bit
+            (budgets in whole vectorized steps)
         :param progress_bar: show a tqdm/rich progress bar
         """
         if self.env is None:
@@ -357,7 +361,14 @@ class TabularAlgorithm(BaseAlgorithm):
                 "learn() with reset_num_timesteps=True resets the env"
             )
         actions = np.zeros(source.n_envs, dtype=np.int64)
-        epsilon_greedy(self.policy.q_table, cell, self.exploration_rate, self._array("rng_state"), actions)
+        pending = self._pending_actions
+        continuing = not reset_num_timesteps and pending is not None and pending[0] is self._last_obs
+        if continuing and pending is not None and pending[1].shape == actions.shape:
+            # continuing: the actions the last step chose for this observation, so that learn(a) then learn(b) is learn(a + b)
+            actions[:] = pending[1]
+        else:
+            epsilon_greedy(self.policy.q_table, cell, self.exploration_rate, self._array("rng_state"), actions)
+        self._pending_actions = None
         learn_step = self._bind_kernel(source, state, cell, actions)
         infos = source.infos
         callback.update_locals(
@@ -372,6 +383,7 @@ class TabularAlgorithm(BaseAlgorithm):
             }
         )
         steps_before = self.num_timesteps
+        completed = False
         with DeferredInterrupt() as interrupt:
             try:
                 self._learn_loop(total_timesteps, source, learn_step, cell, actions, callback, log_interval, interrupt.pending)
@@ -380,11 +392,14 @@ class TabularAlgorithm(BaseAlgorithm):
                 raise
             else:
                 self._learning_ended()
+                completed = True
             finally:
                 # the observation to act from next is the env's current one, however the loop ended
                 if self.num_timesteps != steps_before:
                     state[:], cell[:] = source.reset_state, source.reset_cell
                 self._last_obs = {STATE_KEY: state.copy(), CELL_KEY: cell.copy()}
+        # after whole steps, ``actions`` are the ε-greedy choice for that observation (not after a refused step)
+        self._pending_actions = (self._last_obs, actions.copy()) if completed else None
         callback.on_training_end()
         if interrupt.pending[0]:
             self._learning_failed(None)
