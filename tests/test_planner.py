@@ -161,7 +161,8 @@ def test_lockstep_resumed_from_a_save_equals_the_uninterrupted_run(tmp_path):
     first.learn(4000)
     first.save(tmp_path / "model.zip")
     resumed = ERTSQ.load(tmp_path / "model.zip", env=first.get_env(), force_reset=False)
-    resumed._last_obs = first._last_obs  # the same env goes on from where it was
+    # the same env goes on from where it was: its observation and the actions already chosen for it
+    resumed._last_obs, resumed._pending_actions = first._last_obs, first._pending_actions
     first.close()
     assert resumed.planner == "lockstep" and resumed._planner is None
     resumed.learn(4000, reset_num_timesteps=False)
