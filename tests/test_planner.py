@@ -395,9 +395,19 @@ def test_ctrl_c_leaves_no_process_and_a_savable_model(planner, tmp_path):
                 os.kill(os.getpid(), signal.SIGINT)
             return True
 
+    # as in an interactive session: Python's own SIGINT handler (a process started in the background with `&` or
+    # nohup inherits SIGINT ignored, and then Ctrl-C does nothing, planner or not)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _interrupt_learning(planner, Interrupt, tmp_path)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _interrupt_learning(planner: str, interrupt: type[BaseCallback], tmp_path: Path) -> None:
     model = ERTSQ("MazeEnv-v0", seed=2, planner=planner)
     with pytest.raises(KeyboardInterrupt):
-        model.learn(10**7, callback=Interrupt())
+        model.learn(10**7, callback=interrupt())
     assert model._planner is None and not planner_children()
     assert 3000 <= model.num_timesteps < 10**7
     model.save(tmp_path / "interrupted.zip")
