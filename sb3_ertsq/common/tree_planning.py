@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.context import BaseContext
 from typing import TYPE_CHECKING, Any
@@ -67,6 +68,8 @@ if TYPE_CHECKING:
 PLANNER_MODES = ("inline", "lockstep", "async")
 DEFAULT_PLANNER = "inline"
 MAX_PLANNER_WINDOW = 10_000_000
+# learn() warns when the tree is still one leaf after this many samples (or 100 x (N_th + 1) x actions, if more)
+UNSPLIT_WARNING_SAMPLES = 20_000
 
 
 @structref.register
@@ -322,6 +325,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
             )
         self._planner: PlannerProcess | None = None
         self._model_block: SharedBlock | None = None
+        self._warned_unsplit = False
         super().__init__(
             policy,
             env,
@@ -491,6 +495,30 @@ class TreeModelAlgorithm(TabularAlgorithm):
         super()._step_status(status, source, cell, actions)
 
     def _learning_ended(self) -> None:
+        self._finish_planner()
+        self._warn_if_unsplit()
+
+    def _warn_if_unsplit(self) -> None:
+        """Say once when the tree has stayed one leaf after many samples: its split thresholds do not fit the env."""
+        tree = self._component("tree", TreeModel)
+        enough = max(UNSPLIT_WARNING_SAMPLES, 100 * (self.sample_threshold + 1) * self.n_actions)
+        if self._warned_unsplit or tree.n_leaves > 1 or tree.n_inserts < enough:
+            return
+        self._warned_unsplit = True
+        samples = tree.samples()
+        cells = samples["delta"] / tree.delta_scale  # Δi in cells of discrete(·), the unit of σ²_sth
+        warnings.warn(
+            f"{type(self).__name__}: the tree model has not split after {tree.n_inserts} samples (1 leaf), so planning "
+            f"draws every prediction from one mean. Split condition 2 needs a variance of Δi above "
+            f"state_variance_threshold={self.state_variance_threshold:g} squared grid cells (bins={self._grid_bins}; "
+            f"the stored Δi vary by {np.round(cells.var(axis=0), 6).tolist()}), or condition 3 a reward variance above "
+            f"reward_variance_threshold={self.reward_variance_threshold:g} (stored: {float(samples['reward'].var()):.6g}); "
+            "lower them, or refine the grid",
+            UserWarning,
+            stacklevel=3,
+        )
+
+    def _finish_planner(self) -> None:
         planner = self._planner
         if planner is None:
             return
