@@ -243,6 +243,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
     :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared (Δi is measured in cells of discrete(·))
+        (``learn()`` warns once when the tree is still one leaf after 20,000 samples: the thresholds do not fit the env)
     :param reward_variance_threshold: σ²_rth of condition 3
     :param split_rule: ``"aom"`` (eq. 7), ``"mor"`` (eq. 19) or ``"uss"`` (eq. 20)
     :param model_memory: the most samples the tree keeps (a FIFO ring; leaf statistics cover the stored ones)

@@ -31,6 +31,7 @@ class ERTSQ(TreeModelAlgorithm):
     :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared
+        (``learn()`` warns once when the tree is still one leaf after 20,000 samples: the thresholds do not fit the env)
     :param reward_variance_threshold: σ²_rth of condition 3
     :param exploration_weight: λ of eq. 13, in [0, 1] (eq. 13 says [0, 0.5); Table III uses 0.9)
     :param unvisited_count: ν of eq. 13, standing in for a zero planning count C_Node(i,a), in [0, 1)
