@@ -94,3 +94,15 @@ def repair_state_memory(memory: StateMemory) -> str | None:
         np.copyto(getattr(memory, name), array)
     memory.validate()
     return f"I_R was inconsistent ({problem}) and was rebuilt from its {len(states)} stored states"
+
+
+def prepare_repairs(tree: TreeModel, memory: StateMemory) -> None:
+    """Load (or compile) the repair kernels for these components now, before learning starts, so that mending a model
+    after a killed planner never waits for a compile (several seconds on a cold cache)."""
+    fresh = TreeModel(**tree.config)
+    fresh.validate()
+    arrays = [fresh.arrays()[name] for name in TreeModel.ARRAY_NAMES]
+    _replay_samples(fresh.sample_int, fresh.sample_float, fresh.meta, fresh.params, *arrays)
+    empty = StateMemory(**memory.config)
+    empty.validate()
+    empty.record(memory.rows[0].copy(), seed_state(0))

@@ -439,6 +439,9 @@ class TreeModelAlgorithm(TabularAlgorithm):
                     f"learner could never hand a step over; use planner_window >= {n_envs}"
                 )
             assert self._model_block is not None
+            from sb3_ertsq.common.model_repair import prepare_repairs
+
+            prepare_repairs(self._component("tree", TreeModel), self._component("recorded_states", StateMemory))
             grid = self.grid
             self._planner = PlannerProcess(
                 self.planner,
