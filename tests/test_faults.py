@@ -411,7 +411,11 @@ def test_discrete_spaces_not_starting_at_zero_are_refused() -> None:
 # Ctrl-C and the observation after it
 # ---------------------------------------------------------------------------------------------------------------
 
-SIGNAL_CHILD = textwrap.dedent(
+# Children get Python's own SIGINT handler, as a terminal's foreground job has it: a test run started in the background
+# (`&`, nohup) would otherwise hand them SIGINT ignored, and a Ctrl-C could not stop anything.
+INTERACTIVE_SIGINT = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)"
+
+SIGNAL_CHILD = INTERACTIVE_SIGINT + textwrap.dedent(
     """
     import sys, sb3_ertsq
     model = getattr(sb3_ertsq, sys.argv[1])("MazeEnv-v0", seed=0)
@@ -675,10 +679,13 @@ def test_a_failed_final_save_goes_to_a_fallback(tmp_path: Path, monkeypatch: pyt
 def test_sigint_and_sigterm_save_the_run_and_exit_non_zero(tmp_path: Path, signum: int) -> None:
     """A signal during training: the model is saved, the configuration says interrupted, the exit status is 130."""
     base = tmp_path / "model"
+    run_as_script = (
+        f"{INTERACTIVE_SIGINT}; import runpy, sys; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
+    )
     process = subprocess.Popen(
-        [sys.executable, str(Path(__file__).resolve().parents[1] / "scripts" / "train.py"), "--algo", "ertsq", "--env",
-         "MazeEnv-v0", "--total-timesteps", str(10**9), "--no-progress-bar", "--save-path", str(base),
-         "--checkpoint-freq", "20000"],
+        [sys.executable, "-c", run_as_script, str(Path(__file__).resolve().parents[1] / "scripts" / "train.py"),
+         "--algo", "ertsq", "--env", "MazeEnv-v0", "--total-timesteps", str(10**9), "--no-progress-bar",
+         "--save-path", str(base), "--checkpoint-freq", "20000"],
         stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert process.stdout is not None
