@@ -43,7 +43,8 @@ PLANNED = 2 * COUNTER_STRIDE  # planner
 PAUSE_REQUEST = 3 * COUNTER_STRIDE  # learner: 1 asks the planner to stop touching the model
 PAUSE_ACK = 4 * COUNTER_STRIDE  # planner: 1 while it is paused
 PLANNER_FAULT = 5 * COUNTER_STRIDE  # planner: a fault code of sb3_ertsq.common.faults, 0 while none
-N_COUNTERS = 6 * COUNTER_STRIDE
+BLOCKED_AT = 6 * COUNTER_STRIDE  # learner: CONSUMED + PLANNED as the rate limiter saw them when it held a step back
+N_COUNTERS = 7 * COUNTER_STRIDE
 
 # Statuses of learner_step besides OK and the fault codes (negative, so that the hot loop's `if status:` sees them).
 BLOCKED = -1  # the planner is `window` steps behind or the ring is full: nothing was done, call again later
@@ -114,10 +115,10 @@ def learner_step(
         return fault
     n = a.state.shape[0]
     capacity = a.ring_actions.shape[0]
-    inserted = a.counters[INSERTED]
-    if inserted + n - a.counters[CONSUMED] > capacity:
-        return BLOCKED
-    if planning_steps * (inserted + n - window) > a.counters[PLANNED]:
+    inserted, consumed, planned = a.counters[INSERTED], a.counters[CONSUMED], a.counters[PLANNED]
+    if inserted + n - consumed > capacity or planning_steps * (inserted + n - window) > planned:
+        # the learner waits for any progress since these values (progress made meanwhile counts too)
+        a.counters[BLOCKED_AT] = consumed + planned
         return BLOCKED
     # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
     real_updates_tracking(a, learning_rate, gamma)

@@ -384,8 +384,9 @@ class PlannerProcess:
         """async: wait until the planner has learnt or planned more (the learner's step was BLOCKED by the rate limiter
         or a full ring; either way the planner owes work, so progress comes unless it died or stopped)."""
         c, pk = self.counters, self.pk
-        before = int(c[pk.CONSUMED]) + int(c[pk.PLANNED])
-        self.wait_until(lambda: c[pk.CONSUMED] + c[pk.PLANNED] != before, "room in the rate limiter")
+        # the values the rate limiter saw, not the values now: the planner may have caught up in between
+        seen = int(c[pk.BLOCKED_AT])
+        self.wait_until(lambda: c[pk.CONSUMED] + c[pk.PLANNED] != seen, "room in the rate limiter")
 
     def wait_for_step(self) -> None:
         """Wait until every handed-over transition is learnt and its T planning updates are made."""
