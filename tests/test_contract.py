@@ -343,7 +343,12 @@ def test_tensorboard_files(algo, tmp_path):
     ("kwargs", "error", "name"),
     [
         ({"learning_rate": 0.0}, ValueError, "learning_rate"),
-        ({"learning_rate": lambda progress: 0.1}, TypeError, "learning_rate"),
+        ({"learning_rate": "0.1"}, TypeError, "learning_rate"),
+        ({"learning_rate": lambda progress: 2.0}, ValueError, "learning_rate"),
+        ({"exploration_rate": lambda progress: progress - 0.5}, ValueError, "exploration_rate"),
+        ({"exploration_fraction": 0.0}, ValueError, "exploration_fraction"),
+        ({"exploration_fraction": 0.1, "exploration_initial_eps": 1.5}, ValueError, "exploration_initial_eps"),
+        ({"exploration_fraction": 0.1, "exploration_final_eps": -1}, ValueError, "exploration_final_eps"),
         ({"gamma": 1.5}, ValueError, "gamma"),
         ({"exploration_rate": -0.1}, ValueError, "exploration_rate"),
         ({"exploration_rate": "0.1"}, TypeError, "exploration_rate"),

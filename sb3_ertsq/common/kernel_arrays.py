@@ -75,6 +75,13 @@ def bind_kernel(kernel: Any, *args: Any) -> Callable[[], int]:
     return functools.partial(entry_point, *args)
 
 
+def rebind_kernel(bound: Callable[[], int], *hyperparameters: Any) -> Callable[[], int]:
+    """A kernel bound by :func:`bind_kernel` with new values of its hyperparameters (of the same types): the same
+    entry point and StructRef, no signature lookup (a scheduled β or ε is refreshed this way)."""
+    assert isinstance(bound, functools.partial)
+    return functools.partial(bound.func, bound.args[0], *hyperparameters)
+
+
 def component_fields(prefix: str, component: type[ModelComponent]) -> tuple[str, ...]:
     """The kernel fields of a model component's arrays: its buffers' names ``<prefix>_<array name>``."""
     return tuple(f"{prefix}_{name}" for name in component.ARRAY_NAMES)

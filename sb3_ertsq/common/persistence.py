@@ -27,6 +27,7 @@ from sb3_ertsq.common.model_file import (
     space_to_json,
 )
 from sb3_ertsq.common.rng import RNG_STATE_SIZE
+from sb3_ertsq.common.schedules import schedule_from_json, schedule_to_json
 
 if TYPE_CHECKING:
     from sb3_ertsq.common.tabular import TabularAlgorithm
@@ -37,6 +38,10 @@ AlgorithmT = TypeVar("AlgorithmT", bound="TabularAlgorithm")
 NOT_SAVED = frozenset({"self", "policy", "env", "device", "_init_setup_model"})
 # Constructor arguments the model keeps under another name.
 STORED_AS = {"stats_window_size": "_stats_window_size"}
+# Constructor arguments that may be scheduled: saved as numbers or SB3 schedules (sb3_ertsq.common.schedules).
+SCHEDULED = ("learning_rate", "exploration_rate")
+# Constructor arguments added after model files were first written: older files take their defaults.
+ADDED_ARGUMENTS = frozenset({"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"})
 # The training counters a model file carries.
 COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "n_envs")
 
@@ -44,7 +49,10 @@ COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_ep
 def constructor_arguments(model: TabularAlgorithm) -> dict[str, Any]:
     """The arguments that rebuild ``model`` with its constructor (hyperparameters and settings), as it holds them."""
     names = [name for name in inspect.signature(type(model).__init__).parameters if name not in NOT_SAVED]
-    return {name: getattr(model, STORED_AS.get(name, name)) for name in names}
+    arguments = {name: getattr(model, STORED_AS.get(name, name)) for name in names}
+    for name in SCHEDULED:
+        arguments[name] = schedule_to_json(name, arguments[name], model._current_progress_remaining)
+    return arguments
 
 
 def file_data(model: TabularAlgorithm) -> dict[str, Any]:
@@ -92,13 +100,16 @@ def _saved_arguments(cls: type[TabularAlgorithm], file: ModelFile, origin: str) 
         if not isinstance(arguments, dict):
             raise DamagedModelFileError(f"{origin}: the file holds no constructor arguments")
         unexpected = sorted(set(arguments) - set(names))
-        missing = sorted(set(names) - set(arguments))
+        missing = sorted(set(names) - set(arguments) - ADDED_ARGUMENTS)
         if unexpected or missing:
             raise DamagedModelFileError(
                 f"{origin}: the constructor arguments of {cls.__name__} do not match "
                 f"(unexpected {unexpected}, missing {missing})"
             )
-        return dict(arguments)
+        try:
+            return {name: schedule_from_json(name, value) if name in SCHEDULED else value for name, value in arguments.items()}
+        except ValueError as error:
+            raise DamagedModelFileError(f"{origin}: {error}") from error
     # sb3_ertsq 0.1: the arguments are top-level entries (bounds, when pickled, are rebuilt from the grid)
     data = file.data
     arguments = {name: data[STORED_AS.get(name, name)] for name in names if STORED_AS.get(name, name) in data}
@@ -145,6 +156,7 @@ def load_model(cls: type[AlgorithmT], file: ModelFile, origin: str, overrides: d
     model.observation_space, model.action_space = _spaces(file, grid, origin)
     model._check_spaces_against_grid(origin)
     _restore_counters(model, file, origin)
+    model._update_schedules()  # β and ε where the saved progress left them
     model._setup_model()
     model._commit_arrays(file.arrays, origin)
     return model

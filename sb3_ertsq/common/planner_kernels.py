@@ -90,6 +90,7 @@ PLANNER_FIELDS = (
     "next_point",
     *RING_FIELDS,
     "counters",
+    "planning_learning_rate",
 )
 structref.define_proxy(ProcessPlannerArrays, ProcessPlannerArraysType, list(PLANNER_FIELDS))
 ProcessPlannerArrays.fields = PLANNER_FIELDS  # type: ignore[attr-defined]
@@ -149,14 +150,14 @@ def planner_work(
     a: Any,
     rule: int,
     planning_steps: int,
-    learning_rate: float,
     gamma: float,
     exploration_weight: float,
     unvisited_count: float,
     max_updates: int,
 ) -> int:
     """The planner's part: steps 4 and 7 for every transition handed over, then up to ``max_updates`` of the
-    planning updates owed (T per consumed transition). Returns OK, or NON_FINITE_PLANNING_UPDATE (not applied)."""
+    planning updates owed (T per consumed transition), with the β the learner last wrote (``planning_learning_rate``).
+    Returns OK, or NON_FINITE_PLANNING_UPDATE (not applied)."""
     capacity = a.ring_actions.shape[0]
     consumed = a.counters[CONSUMED]
     inserted = a.counters[INSERTED]
@@ -170,6 +171,7 @@ def planner_work(
         a.counters[CONSUMED] = consumed
     planned = a.counters[PLANNED]
     owed = planning_steps * consumed
+    learning_rate = a.planning_learning_rate[0]
     done = 0
     while planned < owed and done < max_updates:
         if not planning_update(a, rule, learning_rate, gamma, exploration_weight, unvisited_count):

@@ -116,7 +116,7 @@ def _plan(conn: Connection, settings: PlannerSettings) -> None:
         return bind_kernel(pk.planner_work, struct, *hyperparameters, MAX_UPDATES_PER_CALL)
 
     # load (or compile) the kernel before saying ready, so that start-up is not mistaken for a hang
-    work = bind((0, 0, 0.5, 0.5, 0.0, 0.5))
+    work = bind((0, 0, 0.5, 0.0, 0.5))
     conn.send(("ready", os.getpid()))
     while True:
         message = conn.recv()  # resting between learn() calls: block until told what to do
@@ -264,6 +264,8 @@ class PlannerProcess:
                 "counters": (np.dtype(np.int64), (pk.N_COUNTERS,)),
                 "planner_rng": (planner_seed_state.dtype, planner_seed_state.shape),
                 "planner_stats": (np.dtype(np.float64), (4,)),
+                # β of the planning updates, written by the learner (a scheduled β changes during learn())
+                "planning_learning_rate": (np.dtype(np.float64), (1,)),
             }
         )
         np.copyto(self.channel.arrays["planner_rng"], planner_seed_state)
@@ -366,11 +368,18 @@ class PlannerProcess:
         return int(self.counters[self.pk.PLANNER_FAULT])
 
     # ---------------------------------------------------------------- learn() and the step
-    def begin_learn(self, hyperparameters: tuple[Any, ...], timeout: float) -> None:
-        """Tell the planner the hyperparameters of this ``learn()`` call: (rule, T, β, γ, λ, ν); ``timeout`` is the
-        model's ``planner_timeout`` now (it may have been changed since the planner started)."""
+    def set_learning_rate(self, learning_rate: float) -> None:
+        """β of the planning updates from now on: lockstep uses it from the next step handed over (as inline
+        would), async from its next planning update."""
+        self.channel.arrays["planning_learning_rate"][0] = learning_rate
+
+    def begin_learn(self, hyperparameters: tuple[Any, ...], learning_rate: float, timeout: float) -> None:
+        """Tell the planner the hyperparameters of this ``learn()`` call: (rule, T, γ, λ, ν), and β (which
+        :meth:`set_learning_rate` may change during it); ``timeout`` is the model's ``planner_timeout`` now (it may
+        have been changed since the planner started)."""
         if not self.process.is_alive():
             raise self._death()
+        self.set_learning_rate(learning_rate)
         self.hyperparameters = hyperparameters
         self.timeout = timeout
         self.conn.send(("learn", hyperparameters))

@@ -35,7 +35,7 @@ from sb3_ertsq.common.env_util import Bounds, describe_env, make_discretized_vec
 from sb3_ertsq.common.faults import DESCRIPTIONS, NON_FINITE_PLANNING_UPDATE, NON_FINITE_UPDATE, NonFiniteValueError
 from sb3_ertsq.common.files import atomic_write
 from sb3_ertsq.common.interrupts import DeferredInterrupt
-from sb3_ertsq.common.kernel_arrays import bind_kernel, make_kernel_arrays
+from sb3_ertsq.common.kernel_arrays import bind_kernel, make_kernel_arrays, rebind_kernel
 from sb3_ertsq.common.kernels import (
     N_STATS,
     STAT_PLANNING_TD,
@@ -47,6 +47,13 @@ from sb3_ertsq.common.kernels import (
 from sb3_ertsq.common.model_file import DamagedModelFileError, read_model_file, write_model_file
 from sb3_ertsq.common.policies import ArrayBank, TabularPolicy
 from sb3_ertsq.common.rng import seed_state
+from sb3_ertsq.common.schedules import (
+    SCHEDULE_REFRESH_STEPS,
+    Schedule,
+    check_schedule,
+    exploration_schedule,
+    schedule_value,
+)
 from sb3_ertsq.common.transitions import TransitionSource, VecEnvTransitions
 from sb3_ertsq.common.validation import check_int, check_real, check_seed
 
@@ -73,9 +80,13 @@ class TabularAlgorithm(BaseAlgorithm):
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may be passed first
         instead, as in ``QLearning("MazeEnv-v0")``
     :param env: the env id, gymnasium env or VecEnv to learn from
-    :param learning_rate: β of eq. 3, in (0, 1]
+    :param learning_rate: β of eq. 3, in (0, 1]: a constant or an SB3 schedule (a callable of the progress remaining)
     :param gamma: γ of eq. 3, in [0, 1]
-    :param exploration_rate: ε of ε-greedy, in [0, 1]
+    :param exploration_rate: ε of ε-greedy, in [0, 1]: a constant or an SB3 schedule
+    :param exploration_fraction: with a value, ε follows DQN's schedule: linear from ``exploration_initial_eps`` to
+        ``exploration_final_eps`` over this fraction of learning, then constant (None: ``exploration_rate``)
+    :param exploration_initial_eps: ε at the start of DQN's schedule
+    :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds (needed for infinite ones)
     :param initial_q_value: the value every Q(s, a) starts from
@@ -98,9 +109,12 @@ class TabularAlgorithm(BaseAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float = 0.1,
+        learning_rate: float | Schedule = 0.1,
         gamma: float = 0.99,
-        exploration_rate: float = 0.1,
+        exploration_rate: float | Schedule = 0.1,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float | None = None,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -120,8 +134,18 @@ class TabularAlgorithm(BaseAlgorithm):
         if str(device) not in ("auto", "cpu"):
             warnings.warn(f"{type(self).__name__} keeps its tables on the CPU; device={device!r} is ignored", stacklevel=2)
         self.gamma = check_real("gamma", gamma, 0.0, 1.0)
-        self.exploration_rate = check_real("exploration_rate", exploration_rate, 0.0, 1.0)
-        learning_rate = check_real("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
+        self.exploration_rate = check_schedule("exploration_rate", exploration_rate, 0.0, 1.0)
+        self.exploration_fraction = (
+            None if exploration_fraction is None else check_real("exploration_fraction", exploration_fraction, 0.0, 1.0, True)
+        )
+        self.exploration_initial_eps = check_real("exploration_initial_eps", exploration_initial_eps, 0.0, 1.0)
+        self.exploration_final_eps = (
+            None if exploration_final_eps is None else check_real("exploration_final_eps", exploration_final_eps, 0.0, 1.0)
+        )
+        self.exploration_schedule = exploration_schedule(
+            self.exploration_rate, self.exploration_fraction, self.exploration_initial_eps, self.exploration_final_eps
+        )
+        learning_rate = check_schedule("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
         self.initial_q_value = check_real("initial_q_value", initial_q_value, -np.inf, np.inf, True, True)
         stats_window_size = check_int("stats_window_size", stats_window_size, 1)
         verbose = check_int("verbose", verbose, 0)
@@ -153,6 +177,7 @@ class TabularAlgorithm(BaseAlgorithm):
         if grid is not None:
             self._set_grid(grid)
         self._transient_reset()
+        self._update_schedules()
         if _init_setup_model:
             self._setup_model()
 
@@ -249,8 +274,24 @@ class TabularAlgorithm(BaseAlgorithm):
 
     @property
     def beta(self) -> float:
-        """β of eq. 3 (SB3's ``learning_rate``; the tabular methods take a constant)."""
-        return float(self.learning_rate)  # type: ignore[arg-type]
+        """β of eq. 3 now (SB3's ``learning_rate``, at the progress of the last schedule refresh)."""
+        return self._beta_now
+
+    @property
+    def epsilon(self) -> float:
+        """ε of ε-greedy now (DQN's ``exploration_rate``, at the progress of the last schedule refresh)."""
+        return self._epsilon_now
+
+    @property
+    def scheduled(self) -> bool:
+        """Whether β or ε follows a schedule (else both are constants and nothing is refreshed)."""
+        return callable(self.learning_rate) or callable(self.exploration_schedule)
+
+    def _update_schedules(self) -> None:
+        """β and ε at the current progress remaining (sb3_ertsq.common.schedules)."""
+        progress = self._current_progress_remaining
+        self._beta_now = schedule_value("learning_rate", self.learning_rate, progress, 0.0, 1.0, low_open=True)
+        self._epsilon_now = schedule_value("exploration_rate", self.exploration_schedule, progress, 0.0, 1.0)
 
     @property
     def n_actions(self) -> int:
@@ -284,6 +325,17 @@ class TabularAlgorithm(BaseAlgorithm):
         kernel, hyperparameters = self._step_kernel()
         arrays = self._step_arrays(source, state, cell, actions)
         return bind_kernel(kernel, make_kernel_arrays(self.kernel_arrays, arrays), *hyperparameters)
+
+    def _rebind_kernel(self, learn_step: Callable[[], int]) -> Callable[[], int]:
+        """``learn_step`` with the hyperparameters' current values (after a schedule refresh)."""
+        _, hyperparameters = self._step_kernel()
+        return rebind_kernel(learn_step, *hyperparameters)
+
+    def _refresh_schedules(self, learn_step: Callable[[], int]) -> Callable[[], int]:
+        """Move β and ε to the current progress and re-bind the step with them (every SCHEDULE_REFRESH_STEPS)."""
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+        self._update_schedules()
+        return self._rebind_kernel(learn_step)
 
     def _step_arrays(
         self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
@@ -348,6 +400,9 @@ class TabularAlgorithm(BaseAlgorithm):
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
+        if self.scheduled:
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._update_schedules()
         if budget_note is not None:
             self.logger.info(budget_note)
         callback.on_training_start(locals(), globals())
@@ -367,7 +422,7 @@ class TabularAlgorithm(BaseAlgorithm):
             # continuing: the actions the last step chose for this observation, so that learn(a) then learn(b) is learn(a + b)
             actions[:] = pending[1]
         else:
-            epsilon_greedy(self.policy.q_table, cell, self.exploration_rate, self._array("rng_state"), actions)
+            epsilon_greedy(self.policy.q_table, cell, self.epsilon, self._array("rng_state"), actions)
         self._pending_actions = None
         learn_step = self._bind_kernel(source, state, cell, actions)
         infos = source.infos
@@ -457,6 +512,8 @@ class TabularAlgorithm(BaseAlgorithm):
         step_transitions = source.step_transitions
         on_step = callback.on_step
         infos = source.infos
+        refresh = SCHEDULE_REFRESH_STEPS if self.scheduled else 0
+        countdown = refresh
         while self.num_timesteps < total_timesteps:
             n_done = step_transitions(actions)
             self.num_timesteps += n_envs
@@ -468,6 +525,11 @@ class TabularAlgorithm(BaseAlgorithm):
                 callback.update_locals({"infos": infos})
             if n_done:
                 self._on_episodes_end(source, n_done, log_interval)
+            if refresh:
+                countdown -= 1
+                if not countdown:
+                    countdown = refresh
+                    learn_step = self._refresh_schedules(learn_step)
             if not on_step() or interrupted[0]:
                 break
 
@@ -519,7 +581,8 @@ class TabularAlgorithm(BaseAlgorithm):
         if stats[STAT_REAL_UPDATES] > 0:
             self.logger.record("train/td_error", stats[STAT_REAL_TD] / stats[STAT_REAL_UPDATES])
             stats[STAT_REAL_TD] = stats[STAT_REAL_UPDATES] = 0.0
-        self.logger.record("train/learning_rate", self.learning_rate)
+        self.logger.record("train/learning_rate", self.beta)
+        self.logger.record("rollout/exploration_rate", self.epsilon)
         self.logger.dump(step=self.num_timesteps)
 
     def planning_statistics(self, reset: bool = True) -> tuple[int, float]:
@@ -541,8 +604,8 @@ class TabularAlgorithm(BaseAlgorithm):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """Greedy actions for continuous states (shape (d,) or (n, d)) or discretized pairs; ε-greedy unless deterministic."""
         actions, state = self.policy.predict(observation, state, episode_start, deterministic=True)
-        if not deterministic and self.exploration_rate > 0.0:
-            explore = self._predict_rng.random(actions.shape) < self.exploration_rate
+        if not deterministic and self.epsilon > 0.0:
+            explore = self._predict_rng.random(actions.shape) < self.epsilon
             actions = np.where(explore, self._predict_rng.integers(self.n_actions, size=actions.shape), actions)
         return actions, state
 

@@ -32,6 +32,7 @@ from sb3_ertsq.common.kernel_arrays import (
     component_fields,
     define_kernel_arrays,
     make_kernel_arrays,
+    rebind_kernel,
 )
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
@@ -45,6 +46,7 @@ from sb3_ertsq.common.kernels import (
 from sb3_ertsq.common.planner_process import start_methods
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.rng import randint
+from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.common.state_memory import N_SEEN, StateMemory, state_memory_draw, state_memory_record
 from sb3_ertsq.common.tabular import ComponentT, TabularAlgorithm
 from sb3_ertsq.common.transitions import TransitionSource
@@ -237,9 +239,13 @@ class TreeModelAlgorithm(TabularAlgorithm):
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
-    :param learning_rate: β, in (0, 1]
+    :param learning_rate: β, in (0, 1], or an SB3 schedule (a callable of the progress remaining)
     :param gamma: γ, in [0, 1]
-    :param exploration_rate: ε, in [0, 1]
+    :param exploration_rate: ε, in [0, 1], or an SB3 schedule
+    :param exploration_fraction: with a value, ε follows DQN's linear schedule from ``exploration_initial_eps`` to
+        ``exploration_final_eps`` over this fraction of learning (None: ``exploration_rate`` throughout)
+    :param exploration_initial_eps: ε at the start of DQN's schedule
+    :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared (Δi is measured in cells of discrete(·))
@@ -274,9 +280,12 @@ class TreeModelAlgorithm(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float = 0.7,
+        learning_rate: float | Schedule = 0.7,
         gamma: float = 0.8,
-        exploration_rate: float = 0.05,
+        exploration_rate: float | Schedule = 0.05,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float | None = None,
         planning_steps: int = 5,
         sample_threshold: int = 10,
         state_variance_threshold: float = 0.032411465,
@@ -333,6 +342,9 @@ class TreeModelAlgorithm(TabularAlgorithm):
             learning_rate=learning_rate,
             gamma=gamma,
             exploration_rate=exploration_rate,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -468,7 +480,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
         _, (rule, steps, beta, gamma, epsilon, weight, unvisited) = self._step_kernel()
         planner = self._ensure_planner(source.n_envs)
         try:
-            planner.begin_learn((rule, steps, beta, gamma, weight, unvisited), self.planner_timeout)
+            planner.begin_learn((rule, steps, gamma, weight, unvisited), beta, self.planner_timeout)
         except BaseException as error:
             self._learning_failed(error)
             raise
@@ -476,6 +488,16 @@ class TreeModelAlgorithm(TabularAlgorithm):
         struct = make_kernel_arrays(pk.ProcessLearnerArrays, arrays)
         self._act = bind_kernel(pk.learner_act, struct, epsilon)
         self._send = bind_kernel(pk.learner_step, struct, steps, beta, gamma, epsilon, planner.window, self.planner == "async")
+        return self._send
+
+    def _rebind_kernel(self, learn_step: Callable[[], int]) -> Callable[[], int]:
+        if self.planner == "inline":
+            return super()._rebind_kernel(learn_step)
+        _, (_, steps, beta, gamma, epsilon, _, _) = self._step_kernel()
+        assert self._planner is not None
+        self._planner.set_learning_rate(beta)
+        self._act = rebind_kernel(self._act, epsilon)
+        self._send = rebind_kernel(self._send, steps, beta, gamma, epsilon, self._planner.window, self.planner == "async")
         return self._send
 
     def _step_status(self, status: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:

@@ -23,6 +23,7 @@ from sb3_ertsq.common.kernels import (
     step_fault,
 )
 from sb3_ertsq.common.policies import TabularPolicy
+from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.common.tabular import TabularAlgorithm
 from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_int
 
@@ -91,9 +92,13 @@ class DynaQ(TabularAlgorithm):
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
-    :param learning_rate: β, in (0, 1]
+    :param learning_rate: β, in (0, 1], or an SB3 schedule (a callable of the progress remaining)
     :param gamma: γ, in [0, 1]
-    :param exploration_rate: ε, in [0, 1]
+    :param exploration_rate: ε, in [0, 1], or an SB3 schedule
+    :param exploration_fraction: with a value, ε follows DQN's linear schedule from ``exploration_initial_eps`` to
+        ``exploration_final_eps`` over this fraction of learning (None: ``exploration_rate`` throughout)
+    :param exploration_initial_eps: ε at the start of DQN's schedule
+    :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: N, planning updates per real step, in [0, 100000]
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
@@ -113,9 +118,12 @@ class DynaQ(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float = 0.1,
+        learning_rate: float | Schedule = 0.1,
         gamma: float = 0.99,
-        exploration_rate: float = 0.1,
+        exploration_rate: float | Schedule = 0.1,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float | None = None,
         planning_steps: int = 5,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
@@ -135,6 +143,9 @@ class DynaQ(TabularAlgorithm):
             learning_rate=learning_rate,
             gamma=gamma,
             exploration_rate=exploration_rate,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -159,4 +170,4 @@ class DynaQ(TabularAlgorithm):
         return self._component("model", DynaModel)
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)
+        return dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.epsilon)

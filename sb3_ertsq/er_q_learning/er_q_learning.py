@@ -23,6 +23,7 @@ from sb3_ertsq.common.kernels import (
     step_fault,
 )
 from sb3_ertsq.common.policies import TabularPolicy
+from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.common.tabular import TabularAlgorithm
 from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_choice, check_int
 
@@ -84,9 +85,13 @@ class ERQLearning(TabularAlgorithm):
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
-    :param learning_rate: β, in (0, 1]
+    :param learning_rate: β, in (0, 1], or an SB3 schedule (a callable of the progress remaining)
     :param gamma: γ, in [0, 1]
-    :param exploration_rate: ε, in [0, 1]
+    :param exploration_rate: ε, in [0, 1], or an SB3 schedule
+    :param exploration_fraction: with a value, ε follows DQN's linear schedule from ``exploration_initial_eps`` to
+        ``exploration_final_eps`` over this fraction of learning (None: ``exploration_rate`` throughout)
+    :param exploration_initial_eps: ε at the start of DQN's schedule
+    :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: N, replayed updates per real step, in [0, 100000]
     :param buffer_size: the number of experiences the table keeps (>= 1)
     :param replacement: ``"time"`` (drop the oldest) or ``"reward"`` (drop the lowest reward)
@@ -108,9 +113,12 @@ class ERQLearning(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float = 0.1,
+        learning_rate: float | Schedule = 0.1,
         gamma: float = 0.99,
-        exploration_rate: float = 0.1,
+        exploration_rate: float | Schedule = 0.1,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float | None = None,
         planning_steps: int = 5,
         buffer_size: int = 10_000,
         replacement: str = "time",
@@ -134,6 +142,9 @@ class ERQLearning(TabularAlgorithm):
             learning_rate=learning_rate,
             gamma=gamma,
             exploration_rate=exploration_rate,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -159,4 +170,4 @@ class ERQLearning(TabularAlgorithm):
         return self._component("table", ExperienceTable)
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return er_q_learning_step, (self.planning_steps, self.beta, self.gamma, self.exploration_rate)
+        return er_q_learning_step, (self.planning_steps, self.beta, self.gamma, self.epsilon)

@@ -9,6 +9,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.policies import TabularPolicy
+from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.common.tree_planning import DEFAULT_PLANNER, PLAN_EQ13, TreeModelAlgorithm, tree_planning_step
 from sb3_ertsq.common.validation import check_real
 
@@ -25,9 +26,13 @@ class ERTSQ(TreeModelAlgorithm):
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
-    :param learning_rate: β, in (0, 1]
+    :param learning_rate: β, in (0, 1], or an SB3 schedule (a callable of the progress remaining)
     :param gamma: γ, in [0, 1]
-    :param exploration_rate: ε, in [0, 1]
+    :param exploration_rate: ε, in [0, 1], or an SB3 schedule
+    :param exploration_fraction: with a value, ε follows DQN's linear schedule from ``exploration_initial_eps`` to
+        ``exploration_final_eps`` over this fraction of learning (None: ``exploration_rate`` throughout)
+    :param exploration_initial_eps: ε at the start of DQN's schedule
+    :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared
@@ -60,9 +65,12 @@ class ERTSQ(TreeModelAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float = 0.7,
+        learning_rate: float | Schedule = 0.7,
         gamma: float = 0.8,
-        exploration_rate: float = 0.05,
+        exploration_rate: float | Schedule = 0.05,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float | None = None,
         planning_steps: int = 5,
         sample_threshold: int = 10,
         state_variance_threshold: float = 0.032411465,
@@ -96,6 +104,9 @@ class ERTSQ(TreeModelAlgorithm):
             learning_rate=learning_rate,
             gamma=gamma,
             exploration_rate=exploration_rate,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
             planning_steps=planning_steps,
             sample_threshold=sample_threshold,
             state_variance_threshold=state_variance_threshold,
@@ -126,7 +137,7 @@ class ERTSQ(TreeModelAlgorithm):
             self.planning_steps,
             self.beta,
             self.gamma,
-            self.exploration_rate,
+            self.epsilon,
             self.exploration_weight,
             self.unvisited_count,
         )

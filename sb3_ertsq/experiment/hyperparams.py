@@ -2,7 +2,8 @@
 
 ``scripts/hyperparams/<algo>.yml`` maps env ids to the constructor keyword arguments of the algorithm, plus the
 keys rl-zoo3 adds (:data:`EXTRA_KEYS`: ``n_timesteps``, ``n_envs``, ``env_kwargs``). The files hold the paper's
-settings (Tables I and III) for the built-in envs.
+settings (Tables I and III) for the built-in envs. A scheduled ``learning_rate`` or ``exploration_rate`` is written
+as the model files write SB3's schedules, e.g. ``{schedule: LinearSchedule, start: 0.5, end: 0.05, end_fraction: 1.0}``.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from typing import Any
 
 import yaml
 
+from sb3_ertsq.common.persistence import SCHEDULED
+from sb3_ertsq.common.schedules import schedule_from_json
 from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
 
 # Keys an rl-zoo3-style entry may hold besides constructor kwargs.
@@ -106,6 +109,12 @@ def resolve_hyperparams(cls: type, entry: dict[str, Any], overrides: dict[str, A
             f"unknown hyperparameter{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} for "
             f"{cls.__name__}; allowed: {', '.join(allowed)}"
         )
+    for key in SCHEDULED:
+        if isinstance(merged.get(key), dict):
+            try:
+                merged[key] = schedule_from_json(key, merged[key])
+            except ValueError as error:
+                raise ExperimentError(f"{key}: {error}") from error
     return merged
 
 

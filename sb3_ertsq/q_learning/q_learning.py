@@ -13,6 +13,7 @@ from sb3_ertsq.common.faults import OK
 from sb3_ertsq.common.kernel_arrays import KernelArraysType, define_kernel_arrays
 from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
+from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.common.tabular import TabularAlgorithm
 
 
@@ -51,9 +52,13 @@ class QLearning(TabularAlgorithm):
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
-    :param learning_rate: β, in (0, 1]
+    :param learning_rate: β, in (0, 1], or an SB3 schedule (a callable of the progress remaining)
     :param gamma: γ, in [0, 1]
-    :param exploration_rate: ε, in [0, 1]
+    :param exploration_rate: ε, in [0, 1], or an SB3 schedule
+    :param exploration_fraction: with a value, ε follows DQN's linear schedule from ``exploration_initial_eps`` to
+        ``exploration_final_eps`` over this fraction of learning (None: ``exploration_rate`` throughout)
+    :param exploration_initial_eps: ε at the start of DQN's schedule
+    :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -72,9 +77,12 @@ class QLearning(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float = 0.1,
+        learning_rate: float | Schedule = 0.1,
         gamma: float = 0.99,
-        exploration_rate: float = 0.1,
+        exploration_rate: float | Schedule = 0.1,
+        exploration_fraction: float | None = None,
+        exploration_initial_eps: float = 1.0,
+        exploration_final_eps: float | None = None,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -92,6 +100,9 @@ class QLearning(TabularAlgorithm):
             learning_rate=learning_rate,
             gamma=gamma,
             exploration_rate=exploration_rate,
+            exploration_fraction=exploration_fraction,
+            exploration_initial_eps=exploration_initial_eps,
+            exploration_final_eps=exploration_final_eps,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -105,4 +116,4 @@ class QLearning(TabularAlgorithm):
         )
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return q_learning_step, (self.beta, self.gamma, self.exploration_rate)
+        return q_learning_step, (self.beta, self.gamma, self.epsilon)

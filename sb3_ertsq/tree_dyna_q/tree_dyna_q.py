@@ -17,4 +17,4 @@ class TreeDynaQ(TreeModelAlgorithm):
     """
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return tree_planning_step, (PLAN_RANDOM, self.planning_steps, self.beta, self.gamma, self.exploration_rate, 0.0, 0.0)
+        return tree_planning_step, (PLAN_RANDOM, self.planning_steps, self.beta, self.gamma, self.epsilon, 0.0, 0.0)
