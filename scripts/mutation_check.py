@@ -209,7 +209,7 @@ MUTANTS = (
     Mutant(
         "eq13-random-action",
         "sb3_ertsq/common/action_selection.py",
-        "        score = action_score(delta_q[a], counts[row, first_col + a], log_count, lam, nu)",
+        "        score = action_score(delta_q[a] / scale, counts[row, first_col + a], log_count, lam, nu)",
         "        score = 0.0",
         "eq. 13 replaced by a uniformly random planning action",
     ),
@@ -219,6 +219,28 @@ MUTANTS = (
         "    score = (1.0 - lam) * abs(delta_q)",
         "    score = lam * abs(delta_q)",
         "eq. 13 weighs |ΔQ| by λ instead of 1 - λ",
+    ),
+    # the extensions beyond the paper (docs/paper-notes.md)
+    Mutant(
+        "terminal-condition-never",
+        "sb3_ertsq/common/tree_kernels.py",
+        "    if p * (1.0 - p) > params[sigma2_tth_col(n_dims)]:",
+        "    if p > 2.0 and p * (1.0 - p) > params[sigma2_tth_col(n_dims)]:",
+        "condition 4 (the terminal flag's variance) never holds",
+    ),
+    Mutant(
+        "relative-delta-q-ignored",
+        "sb3_ertsq/common/action_selection.py",
+        "            scale = largest",
+        "            scale = 1.0",
+        "delta_q_scale='relative' uses the absolute |ΔQ|",
+    ),
+    Mutant(
+        "range-units-are-cells",
+        "sb3_ertsq/common/tree_planning.py",
+        '        delta_scale = grid.high - grid.low if self.state_variance_units == "range" else grid.cell_width',
+        "        delta_scale = grid.cell_width",
+        "state_variance_units='range' measures Δi in grid cells",
     ),
 )
 

@@ -97,3 +97,18 @@ def test_random_planning_action_is_uniform():
 def test_nan_delta_q_falls_back_to_random():
     """All-NaN scores give a random valid action rather than -1."""
     assert 0 <= pick([np.nan, np.nan], [0, 0], 0) < 2
+
+
+def test_relative_delta_q_is_scale_free():
+    """With relative=True the choice is the same for ΔQ scaled by any c > 0; with the paper's absolute ΔQ it is not."""
+    counts = np.array([[9, 1, 0, 0]], dtype=np.int64)  # C_Node(i, ·) = [1, 0, 0] in columns 1-3, C_Node(i) = 4
+    delta_q = np.array([0.02, 0.01, 0.015])
+    for relative in (True, False):
+        chosen = []
+        for c in (1.0, 100.0):
+            rng = seed_state(1)
+            chosen.append(select_action(delta_q * c, counts, 0, 1, 4.0, 0.3, 0.5, rng, relative))
+        if relative:
+            assert chosen[0] == chosen[1]
+        else:
+            assert chosen[0] != chosen[1]

@@ -279,8 +279,9 @@ def test_an_env_that_does_not_match_is_named() -> None:
 
 
 def test_a_different_grid_with_the_same_cell_count_is_refused() -> None:
-    """A tree-method file whose grid was changed to another of the same cell count is damaged (its tree disagrees)."""
-    raw = saved(TreeDynaQ("MountainCarEnv-v0", seed=0).learn(500))
+    """A tree-method file whose grid was changed to another of the same cell count is damaged when its tree measures
+    Δi in grid cells (its tree disagrees; in range units the tree does not depend on the grid)."""
+    raw = saved(TreeDynaQ("MountainCarEnv-v0", seed=0, state_variance_units="cells").learn(500))
     data = data_of(raw)
     data["grid"]["bins"] = [20, 80]
     with pytest.raises(DamagedModelFileError):

@@ -71,6 +71,8 @@ def cases(draw: st.DrawFn, max_inserts: int = 200) -> Case:
         "split_rule": draw(st.sampled_from(["aom", "mor", "uss"])),
         "memory": draw(st.integers(3, 60)),
         "max_leaves": draw(st.integers(1, 24)),
+        # condition 4 (ours): off (inf, the paper's tree) or on
+        "terminal_variance_threshold": draw(st.sampled_from([math.inf, math.inf, 0.0, 0.05, 0.2])),
     }
     gen = np.random.default_rng(seed)
     # states a little beyond the bounds too, to exercise clipping
@@ -215,7 +217,9 @@ def purity(n1: float, n2: float) -> float:
 TOL = 1e-9
 
 
-def reference_split(model: TreeModel, leaf: int, states, deltas, rewards, exact: bool) -> tuple[str, tuple | None]:
+def reference_split(
+    model: TreeModel, leaf: int, states, deltas, rewards, exact: bool, terminals=None
+) -> tuple[str, tuple | None]:
     """("no" | "none" | "split" | "ambiguous", (dim, value)) for the samples of (leaf, a) after an insert.
 
     A condition or a d_max that rounding can decide either way is followed both ways: the verdict is
@@ -233,29 +237,34 @@ def reference_split(model: TreeModel, leaf: int, states, deltas, rewards, exact:
     maybe = [v > t_s or close(v, t_s) for v in var_d]
     surely = [v > t_s and not close(v, t_s) for v in var_d]
     cond3 = var_r > cfg["reward_variance_threshold"]
-    keys: list[int | None] = []  # classification by Δi_d (d), by reward (n_dims) or no split (None)
+    terminals = np.zeros(n) if terminals is None else np.asarray(terminals, dtype=np.float64)
+    p_terminal = math.fsum(terminals) / n
+    cond4 = p_terminal * (1.0 - p_terminal) > cfg["terminal_variance_threshold"]
+    # classification by Δi_d (d), by reward (n_dims), by the terminal flag (n_dims + 1) or no split (None)
+    keys: list[int | None] = []
     if any(maybe):
         # d_max: the dimension of maximum variance, ties -> lower d; with continuous data any within TOL of the top
         top = max(v for v, m in zip(var_d, maybe, strict=True) if m)
         tied = [d for d in range(model.n_dims) if maybe[d] and (var_d[d] == top or close(var_d[d], top))]
         keys += tied[:1] if exact else tied
     if not any(surely):
-        keys.append(model.n_dims if cond3 else None)
-    outcomes = [_reference_outcome(model, leaf, states, deltas, rewards, exact, key) for key in keys]
+        keys.append(model.n_dims if cond3 else (model.n_dims + 1 if cond4 else None))
+    outcomes = [_reference_outcome(model, leaf, states, deltas, rewards, exact, key, terminals) for key in keys]
     # "no" and "none" both mean no split
     if any(verdict == "ambiguous" for verdict, _ in outcomes) or len({(v == "split", c) for v, c in outcomes}) > 1:
         return "ambiguous", None
     return outcomes[0]
 
 
-def _reference_outcome(model: TreeModel, leaf: int, states, deltas, rewards, exact: bool, key: int | None):
-    """The split of (leaf, a) classified by ``key`` (Δi_key, or reward when key = n_dims; None: no split)."""
+def _reference_outcome(model: TreeModel, leaf: int, states, deltas, rewards, exact: bool, key: int | None, terminals):
+    """The split of (leaf, a) classified by ``key`` (Δi_key, reward when key = n_dims, the terminal flag when
+    key = n_dims + 1; None: no split)."""
     if key is None:
         return "no", None
     cfg = model.config
     close = (lambda v, t: abs(v - t) < TOL) if not exact else (lambda v, t: False)
     # Fig. 4: classify by Δi of the dimension of maximum variance, or by reward
-    values = deltas[:, key] if key < model.n_dims else rewards
+    values = deltas[:, key] if key < model.n_dims else (rewards if key == model.n_dims else terminals)
     if values.min() == values.max():
         return "none", None  # one group is empty whatever the rounding of the mean
     mean = math.fsum(values) / len(values)
@@ -300,7 +309,7 @@ def _reference_outcome(model: TreeModel, leaf: int, states, deltas, rewards, exa
 @settings(max_examples=80, deadline=None)
 @given(case=cases())
 def test_split_happens_exactly_when_the_conditions_hold(case):
-    """After every insert: split iff condition 1 and (2 or 3), a valid candidate and room, at eq. 11's choice."""
+    """After every insert: split iff condition 1 and (2 or 3 or our 4), a valid candidate and room, at eq. 11's choice."""
     model = TreeModel(**case.config)
     memory = case.config["memory"]
     ring: deque = deque(maxlen=memory)
@@ -308,7 +317,7 @@ def test_split_happens_exactly_when_the_conditions_hold(case):
     for k in range(len(case.actions)):
         state, action = np.clip(case.states[k], model.low, model.high), int(case.actions[k])
         delta = (case.next_states[k] - case.states[k]) / model.delta_scale
-        ring.append((state, action, delta, case.rewards[k]))
+        ring.append((state, action, delta, case.rewards[k], float(case.terminals[k])))
         leaf = model.lookup(state)
         stored = [s for s in ring if s[1] == action]
         stored_states = np.array([s[0] for s in stored])
@@ -320,6 +329,7 @@ def test_split_happens_exactly_when_the_conditions_hold(case):
             np.array([s[2] for s in stored])[mine],
             np.array([s[3] for s in stored])[mine],
             case.exact,
+            np.array([s[4] for s in stored])[mine],
         )
         room = model.n_leaves < case.config["max_leaves"]
         split = model.insert(case.states[k], action, case.next_states[k], case.rewards[k], bool(case.terminals[k]))
@@ -680,3 +690,28 @@ def test_introspection():
     with pytest.raises(ValueError, match="dims"):
         model.partition_2d((0, 2))
     assert "n_leaves" in repr(model)
+
+
+def test_condition_4_splits_where_only_termination_differs():
+    """Same Δi and reward everywhere, terminal only for x > 0.6: the paper's tree stays one leaf and predicts
+    "not terminal" everywhere (majority); with condition 4 the tree splits there and predicts termination."""
+    xs = np.linspace(0.01, 0.99, 60)
+    off = TreeModel(1, 1, [0.0], [1.0], 1.0, 5, 0.1, 0.1, memory=100)
+    on = TreeModel(1, 1, [0.0], [1.0], 1.0, 5, 0.1, 0.1, memory=100, terminal_variance_threshold=0.01)
+    for model in (off, on):
+        for x in xs:
+            model.insert([x], 0, [x + 0.01], -1.0, bool(x > 0.6))
+    assert off.n_leaves == 1
+    assert not any(off.predict([x], 0)[3] for x in xs)
+    assert on.n_leaves > 1
+    predicted = np.array([on.predict([x], 0)[3] for x in xs])
+    # all 23 terminal samples are covered but at most one at the boundary, whose leaf is too small (N_th) to split
+    assert np.sum(predicted != (xs > 0.6)) <= 1
+
+
+def test_condition_4_is_off_by_default_and_validated():
+    model = TreeModel(1, 1, [0.0], [1.0], 1.0, 1, 0.1, 0.1)
+    assert model.terminal_variance_threshold == math.inf
+    assert model.params[-1] == math.inf
+    with pytest.raises(ValueError, match="terminal_variance_threshold"):
+        TreeModel(1, 1, [0.0], [1.0], 1.0, 1, 0.1, 0.1, terminal_variance_threshold=-0.1)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -37,7 +38,10 @@ def test_a_tree_that_never_splits_is_reported_once():
     """Thresholds that no variance reaches leave one leaf: learn() says so once, naming the parameters and values."""
     model = ERTSQ("MountainCarEnv-v0", seed=0, state_variance_threshold=1e6, reward_variance_threshold=1e6)
     model.learn(15_000)  # not yet "many samples": quiet
-    with pytest.warns(UserWarning, match=r"has not split after 2\d{4} samples .*state_variance_threshold=1e\+06 .*bins="):
+    with pytest.warns(
+        UserWarning,
+        match=r"has not split after 2\d{4} samples .*state_variance_threshold=1e\+06 squared fractions of the range",
+    ):
         model.learn(10_000, reset_num_timesteps=False)
     assert model.tree_model.n_leaves == 1
     model.learn(5_000, reset_num_timesteps=False)  # said once: no second warning (warnings are errors in the suite)
@@ -47,3 +51,107 @@ def test_a_splitting_tree_is_not_reported():
     model = ERTSQ("MountainCarEnv-v0", seed=0)
     model.learn(25_000)  # warnings are errors in the suite
     assert model.tree_model.n_leaves > 1
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Extensions beyond the paper: units of σ²_sth, condition 4, scale-free eq. 13
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def test_in_range_units_the_tree_does_not_depend_on_the_grid():
+    """With state_variance_units="range" the tree's configuration is the same for any bins of discrete(·), so the
+    same transitions build the same tree; in cells it changes with the grid."""
+    configs = [ERTSQ("MountainCarEnv-v0", bins=b)._tree_config() for b in (20, 40, 60)]
+    for config in configs[1:]:
+        assert {k: np.asarray(v).tolist() for k, v in config.items()} == {
+            k: np.asarray(v).tolist() for k, v in configs[0].items()
+        }
+    cells = [ERTSQ("MountainCarEnv-v0", bins=b, state_variance_units="cells")._tree_config() for b in (20, 40)]
+    assert not np.array_equal(cells[0]["delta_scale"], cells[1]["delta_scale"])
+
+
+def test_the_default_threshold_is_table_i_converted():
+    """Table I's σ²_sth of 0.032411465 cells² of the 40 x 40 grid, as a squared fraction of the range."""
+    default = ERTSQ("MountainCarEnv-v0")
+    assert default.state_variance_units == "range"
+    assert default.state_variance_threshold * 40**2 == pytest.approx(0.032411465, rel=1e-15)
+
+
+def test_a_file_written_before_the_extensions_loads_as_it_was(tmp_path):
+    """Files without state_variance_units / terminal_variance_threshold / delta_q_scale, and with the shorter tree
+    params, measured Δi in cells and had no condition 4: they load so, and go on learning exactly as before."""
+    import io
+    import json
+    import zipfile
+
+    model = ERTSQ("MountainCarEnv-v0", seed=3, state_variance_units="cells", state_variance_threshold=0.032411465)
+    model.learn(3_000)
+    model.save(tmp_path / "new.zip")
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(tmp_path / "new.zip") as source, zipfile.ZipFile(buffer, "w") as target:
+        for item in source.infolist():
+            payload = source.read(item)
+            if item.filename == "data":
+                data = json.loads(payload)
+                for name in ("state_variance_units", "terminal_variance_threshold", "delta_q_scale"):
+                    del data["arguments"][name]
+                payload = json.dumps(data).encode()
+            elif item.filename.endswith("tree_params.npy"):
+                params = np.load(io.BytesIO(payload))
+                assert params[-1] == np.inf
+                out = io.BytesIO()
+                np.save(out, params[:-1])
+                payload = out.getvalue()
+            target.writestr(item, payload)
+    (tmp_path / "old.zip").write_bytes(buffer.getvalue())
+    old = ERTSQ.load(tmp_path / "old.zip", env="MountainCarEnv-v0")
+    assert old.state_variance_units == "cells" and old.terminal_variance_threshold is None
+    assert old.delta_q_scale == "absolute"
+    again = ERTSQ.load(tmp_path / "new.zip", env="MountainCarEnv-v0")
+    old.learn(2_000, reset_num_timesteps=False)
+    again.learn(2_000, reset_num_timesteps=False)
+    np.testing.assert_array_equal(old.q_table, again.q_table)
+
+
+def test_terminal_condition_covers_terminal_transitions():
+    """CartPole-v1 signals failure only by termination (reward 1 every step): with condition 4 far more of the
+    stored terminal transitions fall in leaves that predict termination."""
+    bounds = ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5])
+
+    def coverage(threshold: float | None) -> float:
+        model = ERTSQ("CartPole-v1", bins=[6, 6, 12, 12], bounds=bounds, seed=0, terminal_variance_threshold=threshold)
+        model.learn(20_000)
+        tree = model.tree_model
+        samples = tree.samples()
+        terminal = samples["terminal"] > 0.5
+        covered = [
+            tree.predict(state, int(action))[3]
+            for state, action in zip(samples["state"][terminal], samples["action"][terminal], strict=True)
+        ]
+        return float(np.mean(covered))
+
+    without, with_condition = coverage(None), coverage(0.01)
+    assert with_condition > 0.5
+    assert with_condition > 2 * without
+
+
+def test_relative_delta_q_makes_eq_13_scale_free():
+    """Rewards scaled by 4 (exact in floating point): with delta_q_scale="relative" every choice of eq. 13 is the
+    same, so Q is exactly 4x; with the paper's absolute |ΔQ| the choices, and Q, change."""
+    from gymnasium.wrappers import TransformReward
+
+    def q_table(scale: float, delta_q_scale: str) -> np.ndarray:
+        env = TransformReward(gym.make("MountainCarEnv-v0"), lambda r: scale * r)
+        model = ERTSQ(
+            env,
+            bins=[40, 40],
+            seed=5,
+            delta_q_scale=delta_q_scale,
+            exploration_weight=0.3,
+            reward_variance_threshold=0.01 * scale**2,  # condition 3 sees variances scaled by 16
+        )
+        model.learn(4_000)
+        return model.q_table
+
+    np.testing.assert_array_equal(q_table(4.0, "relative"), 4.0 * q_table(1.0, "relative"))
+    assert not np.array_equal(q_table(4.0, "absolute"), 4.0 * q_table(1.0, "absolute"))

@@ -15,6 +15,10 @@ replaced by ν ∈ [0, 1). What ΔQ is (the caller's choice, see docs/paper-note
 - λ = 0 drops the bonus term entirely (no 0 * inf).
 
 Ties are broken uniformly at random with the caller's PRNG state (sb3_ertsq.common.rng).
+
+|ΔQ| is in reward units and the bonus has none, so a λ tuned for one env's rewards does not transfer to another's.
+``relative=True`` (our extension, ERTSQ's ``delta_q_scale="relative"``) divides |ΔQ(s, a)| by max_b |ΔQ(s, b)|:
+the argmax is then the same for rewards scaled by any c > 0 (a state whose ΔQ are all 0 keeps them 0).
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ def select_action(
     lam: float,
     nu: float,
     rng: np.ndarray,
+    relative: bool = False,
 ) -> int:
     """eq. 13: the action maximizing (1-λ)|ΔQ(s,a)| + λ sqrt(log C_Node(i) / C_Node(i,a)); ties at random.
 
@@ -65,11 +70,19 @@ def select_action(
     :param lam: λ, weight of the exploration term
     :param nu: ν, the stand-in for C_Node(i,a) = 0
     :param rng: PRNG state (int64[4]), drawn from only when actions tie
+    :param relative: measure |ΔQ(s, a)| relative to max_b |ΔQ(s, b)| (scale-free; see the module docstring)
     """
     log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
+    scale = 1.0
+    if relative:
+        largest = 0.0
+        for a in range(delta_q.shape[0]):
+            largest = max(largest, abs(delta_q[a]))
+        if largest > 0.0:
+            scale = largest
     best, n_best, chosen = -math.inf, 0, -1
     for a in range(delta_q.shape[0]):
-        score = action_score(delta_q[a], counts[row, first_col + a], log_count, lam, nu)
+        score = action_score(delta_q[a] / scale, counts[row, first_col + a], log_count, lam, nu)
         if score > best:
             best, n_best, chosen = score, 1, a
         elif score == best:

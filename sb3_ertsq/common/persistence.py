@@ -40,8 +40,16 @@ NOT_SAVED = frozenset({"self", "policy", "env", "device", "_init_setup_model"})
 STORED_AS = {"stats_window_size": "_stats_window_size"}
 # Constructor arguments that may be scheduled: saved as numbers or SB3 schedules (sb3_ertsq.common.schedules).
 SCHEDULED = ("learning_rate", "exploration_rate")
-# Constructor arguments added after model files were first written: older files take their defaults.
-ADDED_ARGUMENTS = frozenset({"exploration_fraction", "exploration_initial_eps", "exploration_final_eps"})
+# Constructor arguments added after model files were first written, with the value that reproduces what an older
+# file's model did (which is not always the new default: older trees measured Δi in grid cells).
+ADDED_ARGUMENTS: dict[str, Any] = {
+    "exploration_fraction": None,
+    "exploration_initial_eps": 1.0,
+    "exploration_final_eps": None,
+    "terminal_variance_threshold": None,
+    "state_variance_units": "cells",
+    "delta_q_scale": "absolute",
+}
 # The training counters a model file carries.
 COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "n_envs")
 
@@ -100,12 +108,13 @@ def _saved_arguments(cls: type[TabularAlgorithm], file: ModelFile, origin: str) 
         if not isinstance(arguments, dict):
             raise DamagedModelFileError(f"{origin}: the file holds no constructor arguments")
         unexpected = sorted(set(arguments) - set(names))
-        missing = sorted(set(names) - set(arguments) - ADDED_ARGUMENTS)
+        missing = sorted(set(names) - set(arguments) - set(ADDED_ARGUMENTS))
         if unexpected or missing:
             raise DamagedModelFileError(
                 f"{origin}: the constructor arguments of {cls.__name__} do not match "
                 f"(unexpected {unexpected}, missing {missing})"
             )
+        arguments = {**{name: value for name, value in ADDED_ARGUMENTS.items() if name in names}, **arguments}
         try:
             return {name: schedule_from_json(name, value) if name in SCHEDULED else value for name, value in arguments.items()}
         except ValueError as error:
@@ -114,6 +123,9 @@ def _saved_arguments(cls: type[TabularAlgorithm], file: ModelFile, origin: str) 
     data = file.data
     arguments = {name: data[STORED_AS.get(name, name)] for name in names if STORED_AS.get(name, name) in data}
     arguments.setdefault("bounds", [data["_grid_low"], data["_grid_high"]])
+    for name, value in ADDED_ARGUMENTS.items():
+        if name in names:
+            arguments.setdefault(name, value)
     return arguments
 
 

@@ -692,12 +692,17 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _commit_arrays(self, arrays: dict[str, dict[str, np.ndarray]], origin: str) -> None:
         """Copy ``arrays`` into the model's buffers once every one of them is checked (never half-way)."""
+        arrays = self._upgrade_arrays(arrays)
         problems = persistence.array_problems(self, arrays)
         if problems:
             raise DamagedModelFileError(f"{origin}: {'; '.join(problems)}")
         np.copyto(self.policy.q_table, arrays["policy"]["q_table"])
         for name, live in self.learner_state.views().items():
             np.copyto(live, arrays["learner_state"][name])
+
+    def _upgrade_arrays(self, arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, np.ndarray]]:
+        """Arrays of a file written before a layout change, in today's layout (none here; the tree methods have one)."""
+        return arrays
 
     def _learner_state_problems(self, learner_state: dict[str, np.ndarray]) -> list[str]:
         """Invariant violations in learned arrays outside the model components (here: any non-finite float)."""

@@ -62,6 +62,7 @@ from sb3_ertsq.common.tree_layout import (
     s_delta_col,
     s_reward_col,
     s_terminal_col,
+    sigma2_tth_col,
     sum_delta_sq_col,
     sum_reward_col,
     sum_reward_sq_col,
@@ -261,9 +262,10 @@ def _variance(total: float, total_sq: float, n: float) -> float:
 
 @nb.njit(cache=True, error_model="numpy")
 def tree_split_key(leaf_stats: np.ndarray, params: np.ndarray, leaf: int, action: int) -> int:
-    """Whether (leaf, action) asks for a split, condition 1 and (2 or 3): the classification key of Fig. 4, or -1.
+    """Whether (leaf, action) asks for a split, condition 1 and (2 or 3 or 4): the classification key of Fig. 4, or -1.
 
-    The key is d_max when condition 2 holds (classify by Δi_{d_max}), d when only condition 3 holds (by reward).
+    The key is d_max when condition 2 holds (classify by Δi_{d_max}), d when only condition 3 holds (by reward),
+    d + 1 when only our condition 4 holds (by the terminal flag: its variance p(1 - p) > σ²_tth; inf turns it off).
     """
     n_dims = (leaf_stats.shape[2] - 4) // 2
     n = leaf_stats[leaf, action, COUNT]
@@ -284,6 +286,10 @@ def tree_split_key(leaf_stats: np.ndarray, params: np.ndarray, leaf: int, action
     )
     if reward_var > params[SIGMA2_RTH]:
         return n_dims
+    # condition 4 (ours, docs/paper-notes.md): the flag is 0/1, so its variance is p(1 - p)
+    p = leaf_stats[leaf, action, sum_terminal_col(n_dims)] / n
+    if p * (1.0 - p) > params[sigma2_tth_col(n_dims)]:
+        return n_dims + 1
     return -1
 
 
@@ -466,8 +472,13 @@ def tree_split_candidates(
     members = _members(node_int, sample_int, n_actions, leaf, action, int(leaf_stats[leaf, action, COUNT]))
     if members.shape[0] == 0:
         return -1
-    # Fig. 4: by Δi_{d_max} or by reward
-    column = s_delta_col(n_dims) + key if key < n_dims else s_reward_col(n_dims)
+    # Fig. 4: by Δi_{d_max} or by reward (or by the terminal flag, condition 4)
+    if key < n_dims:
+        column = s_delta_col(n_dims) + key
+    elif key == n_dims:
+        column = s_reward_col(n_dims)
+    else:
+        column = s_terminal_col(n_dims)
     group2 = _classify(sample_float, members, column)
     n_group2 = group2.sum()
     if n_group2 == 0 or n_group2 == group2.shape[0]:

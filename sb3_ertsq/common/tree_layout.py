@@ -16,7 +16,8 @@ d = state dimensions, A = actions, M = ``memory`` (stored samples), P = ``2 * ma
 - ``sample_int`` (M, 4) int64, the FIFO ring of stored samples: ``[leaf, action, prev, next]`` (-1 = none).
 - ``sample_float`` (M, 2 + 2d) float64: ``[i_t (d, clipped into the root box), Δi / delta_scale (d), r, terminal]``.
 - ``meta`` (7,) int64: ``[n_nodes, n_leaves, depth, ring_pos, ring_size, n_inserts, split_rule]``.
-- ``params`` (3 + d,) float64: ``[N_th, σ²_sth, σ²_rth, delta_scale (d)]``.
+- ``params`` (4 + d,) float64: ``[N_th, σ²_sth, σ²_rth, delta_scale (d), σ²_tth]`` (σ²_tth, the threshold of our
+  terminal condition, was appended after the first files were written: older files gain it, as inf, on load).
 
 Columns after a block of d (or A) entries depend on d (or A): they are the small functions below, inlined by numba.
 """
@@ -43,8 +44,9 @@ S_STATE = 0
 # meta entries
 N_NODES, N_LEAVES, MAX_DEPTH, RING_POS, RING_SIZE, N_INSERTS, SPLIT_RULE = 0, 1, 2, 3, 4, 5, 6
 META_SIZE = 7
-# params entries: thresholds, then delta_scale (d)
+# params entries: thresholds, then delta_scale (d), then σ²_tth (sigma2_tth_col)
 N_TH, SIGMA2_STH, SIGMA2_RTH, DELTA_SCALE = 0, 1, 2, 3
+N_PARAMS_FIXED = 4
 
 SPLIT_RULES = {"aom": 0, "mor": 1, "uss": 2}
 AOM, MOR, USS = 0, 1, 2
@@ -95,6 +97,12 @@ def sum_reward_sq_col(n_dims: int) -> int:
 def sum_terminal_col(n_dims: int) -> int:
     """leaf_stats: Σterminal."""
     return SUM_DELTA + 2 * n_dims + 2
+
+
+@nb.njit(cache=True, inline="always")
+def sigma2_tth_col(n_dims: int) -> int:
+    """params: σ²_tth, the terminal-flag variance above which a leaf splits (our extension; inf = off)."""
+    return DELTA_SCALE + n_dims
 
 
 @nb.njit(cache=True, inline="always")

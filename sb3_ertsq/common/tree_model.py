@@ -10,6 +10,7 @@ See docs/tree-model.md for the split procedure and docs/paper-notes.md for the c
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -42,6 +43,7 @@ from sb3_ertsq.common.tree_layout import (
     N_INSERTS,
     N_LEAVES,
     N_NODES,
+    N_PARAMS_FIXED,
     N_SPLIT,
     N_TH,
     PARENT,
@@ -104,6 +106,8 @@ class TreeModel(ModelComponent):
     :param sample_threshold: N_th of condition 1 (a split needs N_a > N_th)
     :param state_variance_threshold: σ²_sth of condition 2, in units of ``delta_scale`` squared
     :param reward_variance_threshold: σ²_rth of condition 3
+    :param terminal_variance_threshold: σ²_tth of our condition 4 (split where the terminal flag's variance
+        p(1 - p) exceeds it), in [0, 0.25); inf (the default) turns it off, as in the paper
     :param split_rule: ``"aom"`` (eq. 7), ``"mor"`` (eq. 19) or ``"uss"`` (eq. 20)
     :param memory: capacity of the FIFO ring of stored samples
     :param max_leaves: the tree stops splitting at this many leaves
@@ -125,6 +129,7 @@ class TreeModel(ModelComponent):
         split_rule: str = "aom",
         memory: int = 50_000,
         max_leaves: int = 4096,
+        terminal_variance_threshold: float = math.inf,
     ) -> None:
         self.n_dims = check_int("n_dims", n_dims, 1)
         self.n_actions = check_int("n_actions", n_actions, 1)
@@ -140,6 +145,7 @@ class TreeModel(ModelComponent):
         # inf disables a condition
         self.state_variance_threshold = check_real("state_variance_threshold", state_variance_threshold, 0.0, np.inf)
         self.reward_variance_threshold = check_real("reward_variance_threshold", reward_variance_threshold, 0.0, np.inf)
+        self.terminal_variance_threshold = check_real("terminal_variance_threshold", terminal_variance_threshold, 0.0, np.inf)
         self.split_rule = check_choice("split_rule", split_rule, tuple(SPLIT_RULES))
         self.memory = check_int("memory", memory, 1)
         self.max_leaves = check_int("max_leaves", max_leaves, 1)
@@ -169,11 +175,11 @@ class TreeModel(ModelComponent):
         d, a, m = int(config["n_dims"]), int(config["n_actions"]), int(config.get("memory", 50_000))
         p = 2 * int(config.get("max_leaves", 4096)) - 1
         per_node = (PLAN_COUNT_A + 3 * a) + (1 + 2 * d) + a * (4 + 2 * d)
-        return 8 * (p * per_node + m * (4 + 2 + 2 * d) + META_SIZE + 3 + d)
+        return 8 * (p * per_node + m * (4 + 2 + 2 * d) + META_SIZE + N_PARAMS_FIXED + d)
 
     def _expected_params(self) -> np.ndarray:
         thresholds = [self.sample_threshold, self.state_variance_threshold, self.reward_variance_threshold]
-        return np.concatenate([thresholds, self.delta_scale]).astype(np.float64)
+        return np.concatenate([thresholds, self.delta_scale, [self.terminal_variance_threshold]]).astype(np.float64)
 
     # -- persistence ------------------------------------------------------------------------------------------
 
@@ -191,6 +197,7 @@ class TreeModel(ModelComponent):
             "split_rule": self.split_rule,
             "memory": self.memory,
             "max_leaves": self.max_leaves,
+            "terminal_variance_threshold": self.terminal_variance_threshold,
         }
 
     def validate(self) -> None:
@@ -252,10 +259,10 @@ class TreeModel(ModelComponent):
     def split_candidates(self, leaf: int, action: int) -> list[dict[str, float]]:
         """The candidate split values of (leaf, action) with their eq. 11 scores, ignoring condition 1.
 
-        Empty when neither condition 2 nor 3 holds or a group is empty. Keys: dim, value, range, score, valid.
+        Empty when none of conditions 2-4 holds or a group is empty. Keys: dim, value, range, score, valid.
         """
         leaf, action = self._leaf(leaf), self._action(action)
-        # conditions 2 and 3 only: tree_split_key with N_th = -1
+        # conditions 2-4 only: tree_split_key with N_th = -1
         params = self.params.copy()
         params[N_TH] = -1.0
         key = tree_split_key(self.leaf_stats, params, leaf, action)

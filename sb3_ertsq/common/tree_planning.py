@@ -58,7 +58,7 @@ from sb3_ertsq.common.tree_kernels import (
     tree_split_key,
     tree_try_split,
 )
-from sb3_ertsq.common.tree_layout import PLAN_COUNT, PLAN_COUNT_A, SPLIT_RULES
+from sb3_ertsq.common.tree_layout import N_PARAMS_FIXED, PLAN_COUNT, PLAN_COUNT_A, SPLIT_RULES
 from sb3_ertsq.common.tree_model import TreeModel
 from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_choice, check_int, check_real
 
@@ -72,6 +72,10 @@ DEFAULT_PLANNER = "inline"
 MAX_PLANNER_WINDOW = 10_000_000
 # learn() warns when the tree is still one leaf after this many samples (or 100 x (N_th + 1) x actions, if more)
 UNSPLIT_WARNING_SAMPLES = 20_000
+# state_variance_units=: Δi in fractions of each dimension's range, or in cells of discrete(·) (the paper's settings)
+STATE_VARIANCE_UNITS = ("range", "cells")
+# Table I's σ²_sth, 0.032411465 cells² of the 40 x 40 grid, in squared fractions of the range: 0.032411465 / 40²
+TABLE_I_STATE_VARIANCE_IN_RANGES = 0.032411465 / 40**2
 
 
 @structref.register
@@ -176,9 +180,11 @@ def simulated_update(a: Any, row: int, leaf: int, s: int, action: int, learning_
     return True
 
 
-# The planning action of step 3 of Algorithm 4: ERTS-Q's eq. 13, or tree-based Dyna-Q's uniformly random action.
+# The planning action of step 3 of Algorithm 4: ERTS-Q's eq. 13, or tree-based Dyna-Q's uniformly random action;
+# PLAN_EQ13_RELATIVE is eq. 13 with ΔQ relative to the state's largest (ERTSQ's delta_q_scale="relative").
 PLAN_EQ13 = 0
 PLAN_RANDOM = 1
+PLAN_EQ13_RELATIVE = 2
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -189,7 +195,9 @@ def planning_update(
     # step 2: i_t drawn from I_R
     row, leaf, s = draw_recorded_state(a)
     # step 3: the action selection function, eq. 13 (ERTS-Q), or a uniformly random action (ref. [27])
-    if rule == PLAN_EQ13:
+    if rule == PLAN_RANDOM:
+        action = randint(a.rng, a.q.shape[1])
+    else:
         action = select_action(
             a.delta_q[s],
             a.tree_node_int,
@@ -199,9 +207,8 @@ def planning_update(
             exploration_weight,
             unvisited_count,
             a.rng,
+            rule == PLAN_EQ13_RELATIVE,
         )
-    else:
-        action = randint(a.rng, a.q.shape[1])
     # steps 4-6
     return simulated_update(a, row, leaf, s, action, learning_rate, gamma)
 
@@ -248,9 +255,14 @@ class TreeModelAlgorithm(TabularAlgorithm):
     :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
-    :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared (Δi is measured in cells of discrete(·))
+    :param state_variance_threshold: σ²_sth of condition 2, in the units of ``state_variance_units`` squared
         (``learn()`` warns once when the tree is still one leaf after 20,000 samples: the thresholds do not fit the env)
     :param reward_variance_threshold: σ²_rth of condition 3
+    :param terminal_variance_threshold: σ²_tth of our condition 4: a leaf also splits where the variance p(1 - p) of
+        its terminal flag exceeds it, in [0, 0.25) (docs/tree-model.md); None (the paper's tree) turns it off
+    :param state_variance_units: what Δi is measured in for condition 2: ``"range"``, fractions of each dimension's
+        range (the same tree whatever the grid of discrete(·)), or ``"cells"``, cells of discrete(·) (the paper's
+        settings are in cells; docs/paper-notes.md)
     :param split_rule: ``"aom"`` (eq. 7), ``"mor"`` (eq. 19) or ``"uss"`` (eq. 20)
     :param model_memory: the most samples the tree keeps (a FIFO ring; leaf statistics cover the stored ones)
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
@@ -288,8 +300,10 @@ class TreeModelAlgorithm(TabularAlgorithm):
         exploration_final_eps: float | None = None,
         planning_steps: int = 5,
         sample_threshold: int = 10,
-        state_variance_threshold: float = 0.032411465,
+        state_variance_threshold: float = TABLE_I_STATE_VARIANCE_IN_RANGES,
         reward_variance_threshold: float = 0.01,
+        terminal_variance_threshold: float | None = None,
+        state_variance_units: str = "range",
         split_rule: str = "aom",
         model_memory: int = 50_000,
         state_memory: int = 100_000,
@@ -317,6 +331,12 @@ class TreeModelAlgorithm(TabularAlgorithm):
         self.reward_variance_threshold = check_real(
             "reward_variance_threshold", reward_variance_threshold, 0.0, np.inf, high_open=True
         )
+        self.terminal_variance_threshold = (
+            None
+            if terminal_variance_threshold is None
+            else check_real("terminal_variance_threshold", terminal_variance_threshold, 0.0, 0.25, high_open=True)
+        )
+        self.state_variance_units = check_choice("state_variance_units", state_variance_units, STATE_VARIANCE_UNITS)
         self.split_rule = check_choice("split_rule", split_rule, tuple(SPLIT_RULES))
         self.model_memory = check_int("model_memory", model_memory, 1)
         self.state_memory = check_int("state_memory", state_memory, 1)
@@ -359,19 +379,24 @@ class TreeModelAlgorithm(TabularAlgorithm):
 
     def _tree_config(self) -> dict[str, Any]:
         grid = self.grid
-        # Δi is measured in cells of discrete(·), so σ²_sth compares with variances in cells² (docs/paper-notes.md).
+        # Δi is measured in fractions of each dimension's range, or in cells of discrete(·) (the paper's settings),
+        # and σ²_sth compares with its variance in those units squared (docs/paper-notes.md)
+        delta_scale = grid.high - grid.low if self.state_variance_units == "range" else grid.cell_width
         return {
             "n_dims": grid.n_dims,
             "n_actions": self.n_actions,
             "low": grid.low,
             "high": grid.high,
-            "delta_scale": grid.cell_width,
+            "delta_scale": delta_scale,
             "sample_threshold": self.sample_threshold,
             "state_variance_threshold": self.state_variance_threshold,
             "reward_variance_threshold": self.reward_variance_threshold,
             "split_rule": self.split_rule,
             "memory": self.model_memory,
             "max_leaves": self.max_leaves,
+            "terminal_variance_threshold": (
+                math.inf if self.terminal_variance_threshold is None else self.terminal_variance_threshold
+            ),
         }
 
     def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
@@ -520,6 +545,14 @@ class TreeModelAlgorithm(TabularAlgorithm):
                 return
         super()._step_status(status, source, cell, actions)
 
+    def _upgrade_arrays(self, arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, np.ndarray]]:
+        # files written before condition 4 hold tree params without σ²_tth: theirs is off (inf)
+        params = arrays.get("learner_state", {}).get("tree_params")
+        if params is not None and params.shape == (N_PARAMS_FIXED - 1 + self.grid.n_dims,):
+            upgraded = np.append(params, math.inf)
+            return {**arrays, "learner_state": {**arrays["learner_state"], "tree_params": upgraded}}
+        return arrays
+
     def _learning_ended(self) -> None:
         self._finish_planner()
         self._warn_if_unsplit()
@@ -532,14 +565,16 @@ class TreeModelAlgorithm(TabularAlgorithm):
             return
         self._warned_unsplit = True
         samples = tree.samples()
-        cells = samples["delta"] / tree.delta_scale  # Δi in cells of discrete(·), the unit of σ²_sth
+        scaled = samples["delta"] / tree.delta_scale  # Δi in the units of σ²_sth
+        units = "squared grid cells" if self.state_variance_units == "cells" else "squared fractions of the range"
+        grid_hint = f" (bins={self._grid_bins})" if self.state_variance_units == "cells" else ""
         warnings.warn(
             f"{type(self).__name__}: the tree model has not split after {tree.n_inserts} samples (1 leaf), so planning "
             f"draws every prediction from one mean. Split condition 2 needs a variance of Δi above "
-            f"state_variance_threshold={self.state_variance_threshold:g} squared grid cells (bins={self._grid_bins}; "
-            f"the stored Δi vary by {np.round(cells.var(axis=0), 6).tolist()}), or condition 3 a reward variance above "
+            f"state_variance_threshold={self.state_variance_threshold:g} {units}{grid_hint}; the stored Δi vary by "
+            f"{[float(f'{v:.4g}') for v in scaled.var(axis=0)]}; or condition 3 a reward variance above "
             f"reward_variance_threshold={self.reward_variance_threshold:g} (stored: {float(samples['reward'].var()):.6g}); "
-            "lower them, or refine the grid",
+            "lower them",
             UserWarning,
             stacklevel=3,
         )

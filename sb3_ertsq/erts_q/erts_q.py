@@ -10,8 +10,18 @@ from stable_baselines3.common.type_aliases import GymEnv
 from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
-from sb3_ertsq.common.tree_planning import DEFAULT_PLANNER, PLAN_EQ13, TreeModelAlgorithm, tree_planning_step
-from sb3_ertsq.common.validation import check_real
+from sb3_ertsq.common.tree_planning import (
+    DEFAULT_PLANNER,
+    PLAN_EQ13,
+    PLAN_EQ13_RELATIVE,
+    TABLE_I_STATE_VARIANCE_IN_RANGES,
+    TreeModelAlgorithm,
+    tree_planning_step,
+)
+from sb3_ertsq.common.validation import check_choice, check_real
+
+# delta_q_scale=: |ΔQ| as eq. 13 writes it, or relative to the state's largest (scale-free)
+DELTA_Q_SCALES = ("absolute", "relative")
 
 
 class ERTSQ(TreeModelAlgorithm):
@@ -35,11 +45,18 @@ class ERTSQ(TreeModelAlgorithm):
     :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: T (the paper's planning number N), planning updates per real step, in [0, 100000]
     :param sample_threshold: N_th of split condition 1 (N_a > N_th)
-    :param state_variance_threshold: σ²_sth of condition 2, in grid cells squared
+    :param state_variance_threshold: σ²_sth of condition 2, in the units of ``state_variance_units`` squared
         (``learn()`` warns once when the tree is still one leaf after 20,000 samples: the thresholds do not fit the env)
     :param reward_variance_threshold: σ²_rth of condition 3
+    :param terminal_variance_threshold: σ²_tth of our condition 4: a leaf also splits where the variance p(1 - p) of
+        its terminal flag exceeds it, in [0, 0.25) (docs/tree-model.md); None (the paper's tree) turns it off
+    :param state_variance_units: what Δi is measured in for condition 2: ``"range"``, fractions of each dimension's
+        range (the same tree whatever the grid of discrete(·)), or ``"cells"``, cells of discrete(·) (the paper's
+        settings are in cells; docs/paper-notes.md)
     :param exploration_weight: λ of eq. 13, in [0, 1] (eq. 13 says [0, 0.5); Table III uses 0.9)
     :param unvisited_count: ν of eq. 13, standing in for a zero planning count C_Node(i,a), in [0, 1)
+    :param delta_q_scale: ``"absolute"``: |ΔQ| in reward units, as eq. 13 writes it; ``"relative"``: |ΔQ(s, a)| over
+        max_b |ΔQ(s, b)|, so that λ means the same whatever the env's reward scale (our extension; docs/paper-notes.md)
     :param split_rule: ``"aom"`` (eq. 7), ``"mor"`` (eq. 19) or ``"uss"`` (eq. 20)
     :param model_memory: the most samples the tree keeps (a FIFO ring; leaf statistics cover the stored ones)
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
@@ -73,10 +90,13 @@ class ERTSQ(TreeModelAlgorithm):
         exploration_final_eps: float | None = None,
         planning_steps: int = 5,
         sample_threshold: int = 10,
-        state_variance_threshold: float = 0.032411465,
+        state_variance_threshold: float = TABLE_I_STATE_VARIANCE_IN_RANGES,
         reward_variance_threshold: float = 0.01,
+        terminal_variance_threshold: float | None = None,
+        state_variance_units: str = "range",
         exploration_weight: float = 0.3,
         unvisited_count: float = 0.5,
+        delta_q_scale: str = "absolute",
         split_rule: str = "aom",
         model_memory: int = 50_000,
         state_memory: int = 100_000,
@@ -98,6 +118,7 @@ class ERTSQ(TreeModelAlgorithm):
     ) -> None:
         self.exploration_weight = check_real("exploration_weight", exploration_weight, 0.0, 1.0)
         self.unvisited_count = check_real("unvisited_count", unvisited_count, 0.0, 1.0, high_open=True)
+        self.delta_q_scale = check_choice("delta_q_scale", delta_q_scale, DELTA_Q_SCALES)
         super().__init__(
             policy,
             env,
@@ -111,6 +132,8 @@ class ERTSQ(TreeModelAlgorithm):
             sample_threshold=sample_threshold,
             state_variance_threshold=state_variance_threshold,
             reward_variance_threshold=reward_variance_threshold,
+            terminal_variance_threshold=terminal_variance_threshold,
+            state_variance_units=state_variance_units,
             split_rule=split_rule,
             model_memory=model_memory,
             state_memory=state_memory,
@@ -133,7 +156,7 @@ class ERTSQ(TreeModelAlgorithm):
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
         return tree_planning_step, (
-            PLAN_EQ13,
+            PLAN_EQ13 if self.delta_q_scale == "absolute" else PLAN_EQ13_RELATIVE,
             self.planning_steps,
             self.beta,
             self.gamma,

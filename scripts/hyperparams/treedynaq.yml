@@ -11,6 +11,7 @@ MountainCarEnv-v0:
   planning_steps: 5
   sample_threshold: 10
   state_variance_threshold: 0.032411465
+  state_variance_units: cells
   reward_variance_threshold: 0.01
 
 MazeEnv-v0:
@@ -22,4 +23,5 @@ MazeEnv-v0:
   planning_steps: 15
   sample_threshold: 15
   state_variance_threshold: 0.3
+  state_variance_units: cells
   reward_variance_threshold: 20.0
