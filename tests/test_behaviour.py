@@ -106,8 +106,8 @@ def test_q_learning_is_eq3_on_the_real_transitions() -> None:
     q = np.zeros_like(model.q_table)
     for state, action, reward, next_state, terminated in env.log:
         s, s_next = model.grid.cell(state), model.grid.cell(next_state)
-        # (SB3's DummyVecEnv hands rewards on as float32)
-        target = float(np.float32(reward)) + (0.0 if terminated else gamma * q[s_next].max())
+        # (the gymnasium fast path hands the env's rewards on as float64; SB3's DummyVecEnv would round to float32)
+        target = float(reward) + (0.0 if terminated else gamma * q[s_next].max())
         q[s, action] += beta * (target - q[s, action])
     assert len(env.log) == 6000
     np.testing.assert_array_equal(model.q_table, q)
@@ -176,7 +176,7 @@ def test_experience_table_keeps_the_right_experiences(replacement: str) -> None:
     env = logged(MAZE)
     model = ERQLearning(env, seed=4, buffer_size=40, replacement=replacement, planning_steps=2).learn(3000)
     table = model.experience_table
-    rewards = np.array([reward for _, _, reward, _, _ in env.log], dtype=np.float32)
+    rewards = np.array([reward for _, _, reward, _, _ in env.log], dtype=np.float64)
     arrivals = np.arange(len(env.log))
     if replacement == "time":
         expected = arrivals[-40:]
@@ -187,9 +187,9 @@ def test_experience_table_keeps_the_right_experiences(replacement: str) -> None:
     assert stored == expected.tolist()
     for slot in range(table.size):
         state, action, reward, next_state, terminated = env.log[table.arrival(slot)]
-        # (SB3's DummyVecEnv hands rewards on as float32)
+        # (the gymnasium fast path hands the env's rewards on as float64)
         cells = model.grid.cell(state), model.grid.cell(next_state)
-        assert table.experience(slot) == (cells[0], action, cells[1], float(np.float32(reward)), terminated)
+        assert table.experience(slot) == (cells[0], action, cells[1], float(reward), terminated)
 
 
 class SplitWatch(BaseCallback):
@@ -254,7 +254,7 @@ def test_tree_methods_without_planning_are_q_learning_and_keep_delta_q(cls: type
     q, delta_q = np.zeros_like(model.q_table), np.zeros_like(model.q_table)
     for state, action, reward, next_state, terminated in env.log:
         s, s_next = model.grid.cell(state), model.grid.cell(next_state)
-        delta = float(np.float32(reward)) + (0.0 if terminated else model.gamma * q[s_next].max()) - q[s, action]
+        delta = float(reward) + (0.0 if terminated else model.gamma * q[s_next].max()) - q[s, action]
         q[s, action] += model.beta * delta
         delta_q[s, action] = abs(delta)
     np.testing.assert_array_equal(model.q_table, q)

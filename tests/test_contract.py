@@ -23,6 +23,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_ertsq.common import model_file
+from sb3_ertsq.common.gym_vec_env import GymVecEnv
 from sb3_ertsq.common.model_file import DamagedModelFileError
 
 BUILT_IN = ["MountainCarEnv-v0", "MazeEnv-v0"]
@@ -285,9 +286,17 @@ def test_a_new_env_drops_the_carried_over_actions(algo):
 
 
 def test_set_env_and_get_env(algo):
-    """set_env accepts a compatible env (discretized with the model's grid) and refuses another grid."""
+    """set_env accepts a compatible env (discretized with the model's grid) and refuses another grid.
+
+    A gymnasium env takes the fast path (GymVecEnv); a DummyVecEnv the user built is used as it is.
+    """
     model = algo("MazeEnv-v0", seed=0)
     model.set_env(gym.make("MazeEnv-v0"))
+    assert isinstance(model.get_env(), GymVecEnv)
+    model.learn(100)
+    model.set_env(
+        make_vec_env("MazeEnv-v0", wrapper_class=__import__("sb3_ertsq").DiscretizeObservation, wrapper_kwargs={"bins": 60})
+    )
     assert isinstance(model.get_env(), DummyVecEnv)
     model.learn(100)
     with pytest.raises(ValueError):

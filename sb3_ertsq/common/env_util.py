@@ -1,7 +1,9 @@
 """Turning whatever env a user passes into a VecEnv with discretized observations ``{"state", "cell"}``.
 
 - a registered id of a built-in env -> its native VecEnv (all copies stepped in compiled code);
-- any other id or a gymnasium env -> ``Monitor`` + :class:`DiscretizeObservation` + ``DummyVecEnv``;
+- any other id or a gymnasium env -> :class:`~sb3_ertsq.common.gym_vec_env.GymVecEnv` (the env's ``step``, then
+  discrete(·) and Monitor's statistics in one compiled call);
+- a gymnasium ``VectorEnv`` (``gym.make_vec``) -> :class:`~sb3_ertsq.common.gym_vec_env.GymVectorVecEnv`;
 - a VecEnv of Box observations -> :class:`VecDiscretizeObservation` (in-process); to discretize inside
   ``SubprocVecEnv`` workers instead, build it with ``make_vec_env(..., wrapper_class=DiscretizeObservation)``;
 - a VecEnv that is already discretized -> used as it is, after checking its grid.
@@ -16,6 +18,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import VectorEnv
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
@@ -79,12 +82,14 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
         )
 
 
-def _declared_bins(env: gym.Env | VecEnv) -> Any:
+def _declared_bins(env: gym.Env | VectorEnv | VecEnv) -> Any:
     """The grid an env recommends through a ``default_bins`` attribute, if any."""
     if isinstance(env, VecEnv):
         # has_attr first: SB3's SubprocVecEnv worker dies on a get_attr of a missing attribute
         return env.get_attr("default_bins", indices=[0])[0] if env.has_attr("default_bins") else None
     try:
+        if isinstance(env, VectorEnv):
+            return env.get_attr("default_bins")[0] if hasattr(env, "get_attr") else None
         return env.get_wrapper_attr("default_bins")
     except AttributeError:
         return None
@@ -99,7 +104,7 @@ def _vec_env_grid(venv: VecEnv) -> UniformGrid | None:
 
 
 def resolve_grid(
-    space: spaces.Space, bins: int | Sequence[int] | None, bounds: Bounds | None, env: gym.Env | VecEnv | None
+    space: spaces.Space, bins: int | Sequence[int] | None, bounds: Bounds | None, env: gym.Env | VectorEnv | VecEnv | None
 ) -> UniformGrid:
     """The grid for ``space`` from explicit ``bins``, else the env's ``default_bins``, else 10 per dimension."""
     if bins is None and env is not None:
@@ -108,7 +113,7 @@ def resolve_grid(
 
 
 def make_discretized_vec_env(
-    env: str | gym.Env | VecEnv,
+    env: str | gym.Env | VectorEnv | VecEnv,
     bins: int | Sequence[int] | None = None,
     bounds: Bounds | None = None,
     grid: UniformGrid | None = None,
@@ -116,11 +121,12 @@ def make_discretized_vec_env(
 ) -> tuple[VecEnv, UniformGrid]:
     """A VecEnv with observations ``{"state", "cell"}`` for ``env``, and the grid it uses.
 
-    :param env: a registered env id, a gymnasium env or a VecEnv
+    :param env: a registered env id, a gymnasium env, a gymnasium vector env or an SB3 VecEnv
     :param bins: cells per dimension (None: the env's ``default_bins``, else 10)
     :param bounds: ``(low, high)`` overriding the observation bounds for the grid
     :param grid: a grid to use as it is (loading and ``set_env``: the model's own grid); excludes bins/bounds
-    :param monitor_wrapper: wrap gymnasium envs in SB3's ``Monitor`` (episode statistics for the logger)
+    :param monitor_wrapper: give gymnasium envs Monitor's episode statistics (for the logger) unless they have a
+        ``Monitor`` of their own
     """
     if isinstance(env, str):
         from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
@@ -152,17 +158,54 @@ def make_discretized_vec_env(
         if grid is None:
             grid = resolve_grid(env.observation_space, bins, bounds, env)
         return VecDiscretizeObservation(env, grid), grid
+    return _fast_path_vec_env(env, bins, bounds, grid, monitor_wrapper)
+
+
+def _fast_path_vec_env(
+    env: gym.Env | VectorEnv, bins: int | Sequence[int] | None, bounds: Bounds | None, grid: UniformGrid | None,
+    monitor_wrapper: bool,
+) -> tuple[VecEnv, UniformGrid]:  # fmt: skip
+    """The fast path's VecEnv for a gymnasium env or vector env (sb3_ertsq.common.gym_vec_env), and its grid."""
+    # (imported here: the fast path's VecEnvs are TransitionSources, whose module imports this one)
+    from sb3_ertsq.common.gym_vec_env import GymVecEnv, GymVectorVecEnv
+
+    if isinstance(env, VectorEnv):
+        _check_spaces(env.single_observation_space, env.single_action_space)
+        if is_discretized_space(env.single_observation_space):
+            raise TypeError("pass the vector env undiscretized: the model applies its own discrete(·)")
+        if grid is None:
+            grid = resolve_grid(env.single_observation_space, bins, bounds, env)
+        return GymVectorVecEnv(env, grid), grid
     if not isinstance(env, gym.Env):
-        raise TypeError(f"env must be an env id, a gymnasium.Env or a VecEnv, got {type(env).__name__}: {env!r}")
+        raise TypeError(
+            "env must be an env id, a gymnasium.Env, a gymnasium VectorEnv or an SB3 VecEnv, "
+            f"got {type(env).__name__}: {env!r}"
+        )
     _check_spaces(env.observation_space, env.action_space)
     if is_discretized_space(env.observation_space):
         raise TypeError("pass the env undiscretized: the model applies its own DiscretizeObservation")
     if grid is None:
         grid = resolve_grid(env.observation_space, bins, bounds, env)
-    if monitor_wrapper and not _is_monitored(env):
-        env = Monitor(env)
-    wrapped = DiscretizeObservation(env, bins=grid.bins.tolist(), bounds=(grid.low.tolist(), grid.high.tolist()))
-    return DummyVecEnv([lambda: wrapped]), grid
+    return GymVecEnv(env, grid, episode_statistics=monitor_wrapper and not _is_monitored(env)), grid
+
+
+def make_dummy_vec_env(
+    env: str | gym.Env, bins: int | Sequence[int] | None = None, bounds: Bounds | None = None
+) -> DummyVecEnv:
+    """SB3's ``DummyVecEnv([DiscretizeObservation(Monitor(env))])``: the general path, which the fast path matches.
+
+    For comparisons (tests, benchmarks), and for users who want a real ``Monitor`` (its CSV file, its
+    ``get_episode_rewards()``) without wrapping the env themselves.
+
+    :param env: a registered env id or a gymnasium env
+    :param bins: cells per dimension (None: the env's ``default_bins``, else 10)
+    :param bounds: ``(low, high)`` overriding the observation bounds for the grid
+    """
+    single = gym.make(env) if isinstance(env, str) else env
+    grid = resolve_grid(single.observation_space, bins, bounds, single)
+    monitored = single if _is_monitored(single) else Monitor(single)
+    wrapped = DiscretizeObservation(monitored, bins=grid.bins.tolist(), bounds=(grid.low.tolist(), grid.high.tolist()))
+    return DummyVecEnv([lambda: wrapped])
 
 
 def _is_monitored(env: gym.Env) -> bool:
@@ -199,8 +242,11 @@ def describe_env(venv: VecEnv | None) -> str:
     """The env id of a VecEnv (its class name when it has none), for messages."""
     inner = _innermost(venv)
     env_id = getattr(inner, "env_id", None) or getattr(_first_spec(inner), "id", None)
-    if env_id is None and isinstance(inner, DummyVecEnv):
-        env_id = type(inner.envs[0].unwrapped).__name__
+    if env_id is None:
+        # the class of the (first) gymnasium env: DummyVecEnv's, or the fast path's GymVecEnv's
+        single = inner.envs[0] if isinstance(inner, DummyVecEnv) else getattr(inner, "env", None)
+        if isinstance(single, gym.Env):
+            env_id = type(single.unwrapped).__name__
     return str(env_id or type(inner).__name__)
 
 
