@@ -23,10 +23,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from sb3_ertsq import ERTSQ
+from sb3_ertsq.common.env_util import make_dummy_vec_env
 from sb3_ertsq.experiment.hyperparams import load_hyperparams
 from sb3_ertsq.experiment.protocol import bootstrap_episodes_to_threshold, run_round
 from sb3_ertsq.experiment.provenance import machine
@@ -56,7 +56,7 @@ def speed(rounds: int, scale: float) -> tuple[list[str], list[str]]:
         steps = max(1000, int(steps * scale))
         models = {}
         for mode in MODES:
-            env: Any = gym.make(env_id) if python_env else env_id
+            env: Any = make_dummy_vec_env(env_id, settings(env_id).get("bins")) if python_env else env_id
             models[mode] = ERTSQ(env, seed=0, planner=mode, **settings(env_id))
             models[mode].learn(2000)
         rates: dict[str, list[float]] = {mode: [] for mode in MODES}

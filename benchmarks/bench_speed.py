@@ -47,6 +47,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 import sb3_ertsq
+from sb3_ertsq.common.env_util import make_dummy_vec_env
 from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
 from sb3_ertsq.experiment import paper_hyperparams
 from sb3_ertsq.experiment.provenance import cpu_name, git_commit
@@ -187,7 +188,7 @@ def learn_case(
     params = paper_hyperparams(algo.lower(), env_id, overrides)
 
     def build() -> Any:
-        return cls(env_id if native else gym.make(env_id), seed=SEED, **params)
+        return cls(env_id if native else make_dummy_vec_env(env_id, params.get("bins")), seed=SEED, **params)
 
     def prepare() -> None:
         # A throwaway model: compiles (or loads) every kernel the timed runs use.

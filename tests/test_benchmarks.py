@@ -56,3 +56,25 @@ def test_quick_does_not_overwrite_the_report(tmp_path: Path) -> None:
     target = tmp_path / "b.md"
     assert bench.report_path(bench.parse_args(["--quick", "--output", str(target)])) == target
     assert bench.report_path(bench.parse_args(["--output", str(target)])) == target
+
+
+@pytest.mark.slow
+def test_gym_envs_quick_run_writes_every_case(tmp_path: Path) -> None:
+    """`bench_gym_envs.py --quick --output X` exits 0; X has a row per case and env, the ratios and the verdict."""
+    script = ROOT / "benchmarks" / "bench_gym_envs.py"
+    output = tmp_path / "bench.md"
+    result = subprocess.run(
+        [sys.executable, str(script), "--quick", "--output", str(output)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    text = output.read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    for env_id in ("MountainCar-v0", "Acrobot-v1", "CartPole-v1"):
+        for label in ("raw `env.step`", "`QLearning.learn()`, fast path", "`ERTSQ.learn()`, DummyVecEnv path"):
+            assert any(row.startswith(f"| {label}") and f"`{env_id}`" in row for row in rows), (label, env_id)
+        assert any(row.startswith("| QLearning fast path / raw `env.step` |") and f"`{env_id}`" in row for row in rows)
+    assert "Quick smoke run" in text and text.count("**PASS**") + text.count("**MISS**") == 1
