@@ -126,8 +126,8 @@ def test_env_missing_from_yaml_uses_library_defaults(tmp_path, capsys):
         )
     )
     assert "has no entry for MountainCar-v0" in capsys.readouterr().err
-    assert model.n_envs == 2 and model.learning_rate == 0.1 and model.grid.bins.tolist() == [8, 8]
-    assert load_config(tmp_path)["hyperparams"]["learning_rate"] == 0.1
+    assert model.n_envs == 2 and model.learning_rate == 0.5 and model.grid.bins.tolist() == [8, 8]
+    assert load_config(tmp_path)["hyperparams"]["learning_rate"] == 0.5
 
 
 def test_hyperparams_file_and_n_timesteps(tmp_path):

@@ -398,3 +398,29 @@ def test_algorithm_specific_bad_arguments():
     for cls, kwargs, name in cases:
         with pytest.raises((ValueError, TypeError), match=name):
             cls("MazeEnv-v0", **kwargs)
+
+
+def test_one_set_of_defaults():
+    """Every class has the same defaults for the parameters they share (docs/algorithms.md)."""
+    import inspect
+
+    import sb3_ertsq
+
+    shared: dict[str, set] = {}
+    for name in ("QLearning", "ERQLearning", "DynaQ", "TreeDynaQ", "ERTSQ"):
+        for parameter in inspect.signature(getattr(sb3_ertsq, name).__init__).parameters.values():
+            if parameter.default is not inspect.Parameter.empty:
+                shared.setdefault(parameter.name, set()).add(repr(parameter.default))
+    different = {name: values for name, values in shared.items() if len(values) > 1}
+    assert different == {}
+    assert shared["learning_rate"] == {"0.5"} and shared["gamma"] == {"0.99"} and shared["exploration_rate"] == {"0.1"}
+
+
+def test_the_paper_settings_are_one_step_away():
+    from sb3_ertsq import ERTSQ
+    from sb3_ertsq.experiment import paper_hyperparams
+
+    settings = paper_hyperparams("ertsq", "MazeEnv-v0")
+    model = ERTSQ("MazeEnv-v0", **settings)
+    assert (model.beta, model.gamma, model.epsilon, model.planning_steps) == (0.9, 0.85, 0.3, 15)
+    assert model.state_variance_units == "cells" and model.terminal_variance_threshold is None

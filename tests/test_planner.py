@@ -31,7 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
 from sb3_ertsq import ERTSQ, TreeDynaQ
-from sb3_ertsq.common.planner_process import PlannerError, PlannerTimeoutError
+from sb3_ertsq.common.planner_process import STOP_GRACE_S, TERMINATE_GRACE_S, PlannerError, PlannerTimeoutError
 from sb3_ertsq.common.shared_arrays import SharedBlock, SharedMemoryError, available_memory
 from sb3_ertsq.envs import NATIVE_VEC_ENVS
 
@@ -347,8 +347,9 @@ def test_a_stopped_planner_times_out(planner, when):
     try:
         with pytest.raises(PlannerTimeoutError, match=r"(made no progress|did not answer) within 1 s|for 1 s"):
             model.learn(10**6, callback=stopper)
-        # the deadline, then SIGKILL at once (a stopped planner would only use up the grace periods)
-        assert time.monotonic() - start < 1.0 + 1.5
+        # the deadline, then SIGKILL at once: sooner than the deadline plus the grace periods that a stopped planner
+        # would only use up (the margin is for a loaded machine)
+        assert time.monotonic() - start < 1.0 + STOP_GRACE_S + TERMINATE_GRACE_S - 0.25
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)

@@ -84,7 +84,13 @@ def test_a_file_written_before_the_extensions_loads_as_it_was(tmp_path):
     import json
     import zipfile
 
-    model = ERTSQ("MountainCarEnv-v0", seed=3, state_variance_units="cells", state_variance_threshold=0.032411465)
+    model = ERTSQ(
+        "MountainCarEnv-v0",
+        seed=3,
+        state_variance_units="cells",
+        state_variance_threshold=0.032411465,
+        terminal_variance_threshold=None,
+    )
     model.learn(3_000)
     model.save(tmp_path / "new.zip")
     buffer = io.BytesIO()

@@ -109,7 +109,7 @@ class TabularAlgorithm(BaseAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float | Schedule = 0.1,
+        learning_rate: float | Schedule = 0.5,
         gamma: float = 0.99,
         exploration_rate: float | Schedule = 0.1,
         exploration_fraction: float | None = None,

@@ -87,8 +87,10 @@ class DynaQ(TabularAlgorithm):
 
     After each real eq. 3 update, the model records Model(s_t, a_t) <- (s_{t+1}, r_{t+1}, terminal) — the last transition
     seen (Algorithm 1 is deterministic; docs/paper-notes.md) — and N planning updates follow, each from a uniformly
-    drawn previously observed state and a uniformly drawn action previously taken there. The defaults are generic;
-    the paper's settings per env (Tables I and III) are in ``scripts/hyperparams/dynaq.yml``.
+    drawn previously observed state and a uniformly drawn action previously taken there. The defaults are the
+    library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings per env (Tables I
+    and III) are ``paper_hyperparams("dynaq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
+    ``scripts/hyperparams/dynaq.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
@@ -118,7 +120,7 @@ class DynaQ(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float | Schedule = 0.1,
+        learning_rate: float | Schedule = 0.5,
         gamma: float = 0.99,
         exploration_rate: float | Schedule = 0.1,
         exploration_fraction: float | None = None,

@@ -80,8 +80,10 @@ class ERQLearning(TabularAlgorithm):
     Each real experience (s, a, s', r) enters a table of ``buffer_size`` experiences; when it is full,
     ``replacement="time"`` drops the oldest and ``replacement="reward"`` compares the stored experience of lowest reward
     with the new one and keeps the one of larger reward (a tie keeps the stored one). After each real step, N replayed
-    eq. 3 updates use uniformly drawn stored experiences. The defaults are generic; the paper's settings per env
-    (Tables I and III) are in ``scripts/hyperparams/erqlearning.yml``.
+    eq. 3 updates use uniformly drawn stored experiences. The defaults are the library's defaults, the same for
+    every algorithm (docs/algorithms.md); the paper's settings per env (Tables I and III) are
+    ``paper_hyperparams("erqlearning", env_id)`` of :mod:`sb3_ertsq.experiment`, from
+    ``scripts/hyperparams/erqlearning.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
@@ -113,7 +115,7 @@ class ERQLearning(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float | Schedule = 0.1,
+        learning_rate: float | Schedule = 0.5,
         gamma: float = 0.99,
         exploration_rate: float | Schedule = 0.1,
         exploration_fraction: float | None = None,

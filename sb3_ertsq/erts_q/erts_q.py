@@ -31,8 +31,9 @@ class ERTSQ(TreeModelAlgorithm):
     reward per leaf and action (section 3.2, Algorithm 3); after each real step, T planning updates start from states
     drawn from I_R, pick the action with the action-selection function of eq. 13, predict i_{t+1} = i_t + μ (eq. 17)
     and apply eq. 3 to the simulated experience. ΔQ of eq. 13 is the magnitude of the pair's latest TD error.
-    The defaults are the paper's mountain-car settings (Table I); per env, ``scripts/hyperparams/ertsq.yml`` holds
-    Tables I and III.
+    The defaults are the library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings
+    per env (Tables I and III) are ``paper_hyperparams("ertsq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
+    ``scripts/hyperparams/ertsq.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
@@ -82,9 +83,9 @@ class ERTSQ(TreeModelAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float | Schedule = 0.7,
-        gamma: float = 0.8,
-        exploration_rate: float | Schedule = 0.05,
+        learning_rate: float | Schedule = 0.5,
+        gamma: float = 0.99,
+        exploration_rate: float | Schedule = 0.1,
         exploration_fraction: float | None = None,
         exploration_initial_eps: float = 1.0,
         exploration_final_eps: float | None = None,
@@ -92,7 +93,7 @@ class ERTSQ(TreeModelAlgorithm):
         sample_threshold: int = 10,
         state_variance_threshold: float = TABLE_I_STATE_VARIANCE_IN_RANGES,
         reward_variance_threshold: float = 0.01,
-        terminal_variance_threshold: float | None = None,
+        terminal_variance_threshold: float | None = 0.01,
         state_variance_units: str = "range",
         exploration_weight: float = 0.3,
         unvisited_count: float = 0.5,

@@ -46,8 +46,9 @@ def q_learning_step(a: Any, learning_rate: float, gamma: float, exploration_rate
 class QLearning(TabularAlgorithm):
     """Tabular Q-learning (Watkins & Dayan 1992) on a uniform grid discrete(·) — the paper's eq. 3 baseline.
 
-    Q(s_t, a_t) <- (1 - β) Q(s_t, a_t) + β (r + γ max_a' Q(s_{t+1}, a')), acting ε-greedily with a fixed ε.
-    The defaults are generic; the paper's settings per env (Tables I and III) are in
+    Q(s_t, a_t) <- (1 - β) Q(s_t, a_t) + β (r + γ max_a' Q(s_{t+1}, a')), acting ε-greedily (ε constant or scheduled).
+    The defaults are the library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings
+    per env (Tables I and III) are ``paper_hyperparams("qlearning", env_id)`` of :mod:`sb3_ertsq.experiment`, from
     ``scripts/hyperparams/qlearning.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
@@ -77,7 +78,7 @@ class QLearning(TabularAlgorithm):
         self,
         policy: str | type[TabularPolicy] | GymEnv = "TabularPolicy",
         env: GymEnv | str | None = None,
-        learning_rate: float | Schedule = 0.1,
+        learning_rate: float | Schedule = 0.5,
         gamma: float = 0.99,
         exploration_rate: float | Schedule = 0.1,
         exploration_fraction: float | None = None,

@@ -11,8 +11,10 @@ class TreeDynaQ(TreeModelAlgorithm):
     from uniformly random actions.
 
     Identical to :class:`sb3_ertsq.ERTSQ` except for the planning action: each of the T planning updates takes a
-    uniformly random action instead of the action-selection function of eq. 13. The defaults are the paper's
-    mountain-car settings (Table I); per env, ``scripts/hyperparams/treedynaq.yml`` holds Tables I and III.
+    uniformly random action instead of the action-selection function of eq. 13. The defaults are the library's
+    defaults, the same for every algorithm (docs/algorithms.md); the paper's settings per env (Tables I and III) are
+    ``paper_hyperparams("treedynaq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
+    ``scripts/hyperparams/treedynaq.yml``.
     The parameters are those of :class:`sb3_ertsq.common.tree_planning.TreeModelAlgorithm`.
     """
 

@@ -12,6 +12,7 @@ MountainCarEnv-v0:
   sample_threshold: 10
   state_variance_threshold: 0.032411465
   state_variance_units: cells
+  terminal_variance_threshold: null
   reward_variance_threshold: 0.01
   exploration_weight: 0.3
 
@@ -25,5 +26,6 @@ MazeEnv-v0:
   sample_threshold: 15
   state_variance_threshold: 0.3
   state_variance_units: cells
+  terminal_variance_threshold: null
   reward_variance_threshold: 20.0
   exploration_weight: 0.9
