@@ -18,7 +18,10 @@ $(VENV)/.installed: $(BIN)/activate pyproject.toml
 	$(BIN)/pip install -e ".[dev]"
 	touch $@
 
+# Compiling the kernels ahead of time makes the first learn() load them (seconds instead of 5-15 s of compiling);
+# a no-op but for loading when they are compiled already (docs/benchmarks.md, cold start).
 install: $(VENV)/.installed
+	$(BIN)/sb3-ertsq compile
 
 # The main job: train ERTS-Q on the built-in maze with the paper's settings, with a progress bar.
 train: install
@@ -27,14 +30,14 @@ train: install
 test: install
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-lint: install
+lint: $(VENV)/.installed
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-type: install
+type: $(VENV)/.installed
 	$(BIN)/mypy
 
-format: install
+format: $(VENV)/.installed
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
@@ -44,6 +47,6 @@ bench: install
 	$(BIN)/python benchmarks/bench_speed.py
 
 # numba's compiled kernels live in ~/.cache/sb3_ertsq/numba/<hash of the sources> (sb3_ertsq/common/numba_cache.py):
-# an edit never runs stale code, so nothing needs clearing by hand.
+# an edit never runs stale code, so nothing needs clearing by hand (`make install` compiles the edited sources again).
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -19,6 +19,7 @@ from sb3_ertsq.common.default_callbacks import default_logging_callbacks
 from sb3_ertsq.common.discretizer import DiscretizeObservation, UniformGrid
 from sb3_ertsq.common.faults import NonFiniteValueError
 from sb3_ertsq.common.model_file import DamagedModelFileError
+from sb3_ertsq.common.precompile import precompile
 from sb3_ertsq.dyna_q import DynaQ
 from sb3_ertsq.envs import register_envs
 from sb3_ertsq.er_q_learning import ERQLearning
@@ -57,4 +58,5 @@ __all__ = [
     "UniformGrid",
     "__version__",
     "default_logging_callbacks",
+    "precompile",
 ]

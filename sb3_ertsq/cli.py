@@ -1,4 +1,5 @@
-"""The ``sb3-ertsq`` command: ``sb3-ertsq train --algo ertsq --env MazeEnv-v0 --tensorboard-log runs``.
+"""The ``sb3-ertsq`` command: ``sb3-ertsq train --algo ertsq --env MazeEnv-v0 --tensorboard-log runs``, and
+``sb3-ertsq compile``, which compiles the kernels ahead of time (:mod:`sb3_ertsq.common.precompile`).
 
 CleanRL-style: the arguments are one typed dataclass (:class:`TrainArgs`) whose fields carry their help text, runs are
 named ``f"{env_id}__{algo}__{seed}__{int(time.time())}"`` and the run's full configuration is saved beside the model
@@ -49,6 +50,11 @@ from sb3_ertsq.experiment.registry import ALGORITHMS, PAPER_THRESHOLDS, Experime
 TRAIN_DESCRIPTION = (
     "Train an algorithm on an env with the hyperparameters of scripts/hyperparams/<algo>.yml; save the model and its "
     "configuration. What is logged to TensorBoard: docs/tensorboard.md."
+)
+
+COMPILE_DESCRIPTION = (
+    "Compile the numba kernels of the built-in algorithms and envs into the package's cache folder, so that the first "
+    "learn() loads them instead of compiling (make install runs it; docs/benchmarks.md, cold start)."
 )
 
 
@@ -143,6 +149,17 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
     add_dataclass_arguments(train, TrainArgs)
     # usage errors found after parsing are reported by the subcommand's parser
     train.set_defaults(command_parser=train)
+    compile_kernels = commands.add_parser("compile", help="compile the kernels ahead of time", description=COMPILE_DESCRIPTION)
+    compile_kernels.add_argument(
+        "--algo", action="append", choices=list(ALGORITHMS), help="an algorithm to compile for (repeatable; default: all)"
+    )
+    compile_kernels.add_argument(
+        "--gym-env",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also compile the fast path of gymnasium envs (default: True)",
+    )
+    compile_kernels.set_defaults(command_parser=compile_kernels)
     return parser
 
 
@@ -523,8 +540,18 @@ def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, c
     return 0
 
 
+def _run_compile(namespace: argparse.Namespace) -> int:
+    from sb3_ertsq.common.precompile import precompile
+
+    try:
+        precompile(namespace.algo, gym_env=namespace.gym_env, log=lambda line: print(line, flush=True))
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    return 0
+
+
 def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
-    """The ``sb3-ertsq`` console command (``sb3-ertsq train ...``).
+    """The ``sb3-ertsq`` console command (``sb3-ertsq train ...``, ``sb3-ertsq compile``).
 
     :param argv: the arguments after the program name (default: ``sys.argv[1:]``)
     :param prog: the program name shown in messages and in the saved command line
@@ -533,6 +560,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(prog)
     namespace = parser.parse_args(argv)
+    if namespace.command == "compile":
+        return _run_compile(namespace)
     return _run_train(namespace.command_parser, namespace, shlex.join([prog, *argv]))
 
 

@@ -14,6 +14,9 @@ One StructRef argument instead of the ~12-30 arrays: numba unboxes each array ar
 apiece). :func:`bind_kernel` then enters the compiled code through the entry point of the exact signature, which
 skips numba's per-call type dispatch (another ~450 ns for a StructRef argument): the whole call costs ~90 ns.
 This is also where the own-process planner cuts: the fields are the arrays the two sides share.
+
+:func:`make_kernel_arrays` builds the StructRef in a cached kernel rather than through ``proxy(*arrays)``: numba
+compiles the latter's constructor afresh in every process (never cached), about half of a warm first ``learn()``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 from numba.core import types
+from numba.core.extending import overload
 from numba.experimental import structref
 
 from sb3_ertsq.common.component import ModelComponent
@@ -46,16 +50,50 @@ class KernelArraysType(types.StructRef):
         return tuple((name, types.unliteral(typ)) for name, typ in fields)
 
 
+def define_arrays(proxy: type[structref.StructRefProxy], typeclass: type, fields: tuple[str, ...]) -> None:
+    """Make ``proxy`` the StructRef of ``fields`` (``proxy.fields`` lists them) for :func:`make_kernel_arrays`.
+
+    ``typeclass`` is the ``@structref.register``-ed subclass of :class:`KernelArraysType` of ``proxy``.
+    """
+    if len(set(fields)) != len(fields):
+        raise ValueError(f"duplicate kernel array fields in {fields}")
+    structref.define_proxy(proxy, typeclass, list(fields))
+    proxy.fields = fields  # type: ignore[attr-defined]
+    proxy.typeclass = typeclass  # type: ignore[attr-defined]
+
+
 def define_kernel_arrays(proxy: type[structref.StructRefProxy], typeclass: type, model_fields: tuple[str, ...]) -> None:
     """Make ``proxy`` the StructRef of :data:`STEP_FIELDS` followed by ``model_fields`` (``proxy.fields`` lists them).
 
     ``typeclass`` is the algorithm's ``@structref.register``-ed subclass of :class:`KernelArraysType`.
     """
-    fields = STEP_FIELDS + tuple(model_fields)
-    if len(set(fields)) != len(fields):
-        raise ValueError(f"duplicate kernel array fields in {fields}")
-    structref.define_proxy(proxy, typeclass, list(fields))
-    proxy.fields = fields  # type: ignore[attr-defined]
+    define_arrays(proxy, typeclass, STEP_FIELDS + tuple(model_fields))
+
+
+def _set_fields(struct: Any, values: tuple[Any, ...]) -> None:
+    """In compiled code only: store ``values`` into the fields of ``struct``, in the order of its fields."""
+    raise NotImplementedError("_set_fields runs in compiled code only")
+
+
+@overload(_set_fields)
+def _set_fields_impl(struct: Any, values: Any) -> Any:
+    # one store per field, written out for the struct's field names (as numba's own structref constructor does)
+    names = list(struct.field_dict)
+    lines = [f"    struct.{name} = values[{i}]" for i, name in enumerate(names)]
+    namespace: dict[str, Any] = {}
+    exec("def impl(struct, values):\n" + "\n".join(lines or ["    pass"]) + "\n", namespace)
+    impl = namespace["impl"]
+    # numba wants the implementation's signature to equal this function's, annotations included
+    impl.__annotations__ = dict(_set_fields_impl.__annotations__)
+    return impl
+
+
+@nb.njit(cache=True)
+def _new_kernel_arrays(struct_type: Any, values: tuple[Any, ...]) -> Any:
+    """A new StructRef of type ``struct_type`` holding ``values`` (boxed as its proxy class)."""
+    struct: Any = structref.new(struct_type)  # type: ignore[call-arg]
+    _set_fields(struct, values)
+    return struct
 
 
 def make_kernel_arrays(proxy: type[structref.StructRefProxy], arrays: Mapping[str, np.ndarray]) -> Any:
@@ -64,7 +102,9 @@ def make_kernel_arrays(proxy: type[structref.StructRefProxy], arrays: Mapping[st
     missing = [name for name in fields if name not in arrays]
     if missing:
         raise KeyError(f"{proxy.__name__} needs the arrays {missing}")
-    return proxy(*(arrays[name] for name in fields))
+    values = tuple(arrays[name] for name in fields)
+    struct_type = proxy.typeclass([(name, nb.typeof(value)) for name, value in zip(fields, values, strict=True)])  # type: ignore[attr-defined]
+    return _new_kernel_arrays(struct_type, values)
 
 
 def bind_kernel(kernel: Any, *args: Any) -> Callable[[], int]:

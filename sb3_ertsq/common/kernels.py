@@ -128,5 +128,9 @@ def real_updates_tracking(a: Any, learning_rate: float, gamma: float) -> None:
 @nb.njit(cache=True, error_model="numpy")
 def advance(a: Any) -> None:
     """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
-    a.state[:] = a.reset_state
-    a.cell[:] = a.reset_cell
+    # element by element: an array-to-slice copy (``a.state[:] = ...``) makes numba compile its shape-mismatch
+    # message, seconds of every cold start (docs/benchmarks.md, cold start)
+    for k in range(a.cell.shape[0]):
+        a.cell[k] = a.reset_cell[k]
+        for d in range(a.state.shape[1]):
+            a.state[k, d] = a.reset_state[k, d]

@@ -29,7 +29,7 @@ import numba as nb
 from numba.experimental import structref
 
 from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
+from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_arrays, define_kernel_arrays
 from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates_tracking, step_fault
 from sb3_ertsq.common.state_memory import StateMemory
 from sb3_ertsq.common.tree_model import TreeModel
@@ -92,8 +92,7 @@ PLANNER_FIELDS = (
     "counters",
     "planning_learning_rate",
 )
-structref.define_proxy(ProcessPlannerArrays, ProcessPlannerArraysType, list(PLANNER_FIELDS))
-ProcessPlannerArrays.fields = PLANNER_FIELDS  # type: ignore[attr-defined]
+define_arrays(ProcessPlannerArrays, ProcessPlannerArraysType, PLANNER_FIELDS)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -125,9 +124,11 @@ def learner_step(
     real_updates_tracking(a, learning_rate, gamma)
     for k in range(n):
         slot = (inserted + k) % capacity
-        a.ring_state[slot] = a.state[k]
+        # element by element, as kernels.advance says why
+        for d in range(a.state.shape[1]):
+            a.ring_state[slot, d] = a.state[k, d]
+            a.ring_next_state[slot, d] = a.next_state[k, d]
         a.ring_actions[slot] = a.actions[k]
-        a.ring_next_state[slot] = a.next_state[k]
         a.ring_rewards[slot] = a.rewards[k]
         a.ring_terminated[slot] = a.terminated[k]
     # published after the ring entries are written (docs/planner.md: why the planner then sees them)

@@ -495,7 +495,11 @@ def tree_split_candidates(
 def _init_child(node_int: np.ndarray, node_float: np.ndarray, leaf_stats: np.ndarray, parent: int, child: int) -> None:
     """A fresh leaf under ``parent`` with its box and its planning counts (children inherit them)."""
     n_actions = leaf_stats.shape[1]
-    node_int[child, :] = node_int[parent, :]
+    # element by element, as kernels.advance says why
+    for j in range(node_int.shape[1]):
+        node_int[child, j] = node_int[parent, j]
+    for j in range(node_float.shape[1]):
+        node_float[child, j] = node_float[parent, j]
     node_int[child, LEFT] = -1
     node_int[child, RIGHT] = -1
     node_int[child, SPLIT_DIM] = -1
@@ -504,7 +508,6 @@ def _init_child(node_int: np.ndarray, node_float: np.ndarray, leaf_stats: np.nda
     # heads and eviction counters start empty; plan_count and plan_count_a stay copied from the parent
     node_int[child, head_col(n_actions) :] = 0
     node_int[child, head_col(n_actions) : evictions_col(n_actions)] = -1
-    node_float[child, :] = node_float[parent, :]
     node_float[child, SPLIT_VALUE] = 0.0
     leaf_stats[child] = 0.0
 
