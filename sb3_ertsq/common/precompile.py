@@ -9,6 +9,15 @@ the cache with what those uses need. ``make install`` runs it as ``sb3-ertsq com
 Kernels depend on the types of their arguments, not on the env's size or the hyperparameters' values, so a few
 steps of each use compile all of it; other gymnasium envs whose observations are not float32 vectors, or
 observations the wrappers give in another dtype, still compile on first use.
+
+Not chosen: compiling in a background thread on ``import sb3_ertsq``. The forkserver that SB3's ``SubprocVecEnv``
+and the planner process start from imports the package too (``sb3_ertsq/__init__.py`` preloads it there), so every
+such server would compile as well, on the same cores; a planner started with ``fork`` is refused while other threads
+run (``planner_process.resolve_context``), and a fork taken while numba holds its compiler lock leaves the child
+deadlocked; and numba compiles under one global lock, so the first ``learn()`` would wait for it anyway. Nor numba's
+ahead-of-time compiler (``numba.pycc``): numba marks it pending deprecation, it needs a C toolchain at install time,
+and it exports C functions of signatures spelt out in numba's plain types, where every step kernel here takes a
+StructRef and is entered through numba's dispatcher.
 """
 
 from __future__ import annotations
