@@ -91,8 +91,8 @@ MUTANTS = (
     Mutant(
         "advance-to-terminal",
         "sb3_ertsq/common/kernels.py",
-        "    a.state[:] = a.reset_state",
-        "    a.state[:] = a.next_state",
+        "            a.state[k, d] = a.reset_state[k, d]",
+        "            a.state[k, d] = a.next_state[k, d]",
         "after an episode end, i_t is the terminal observation instead of the reset one",
     ),
     # Q-learning with experience replay
