@@ -39,7 +39,7 @@ def test_every_variant_builds_its_algorithms():
     module = _load()
     from sb3_ertsq.experiment import ALGORITHMS
 
-    for variant, settings in module.VARIANTS.items():
+    for settings in module.VARIANTS.values():
         for algo, kwargs in settings.items():
             ALGORITHMS[algo]("CartPole-v1", **{**module.ENVS["CartPole-v1"]["grid"], **kwargs}).close()
 
