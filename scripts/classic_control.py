@@ -71,6 +71,9 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "relative-delta-q": {"ertsq": {"delta_q_scale": "relative"}},
     "planning-0": {algo: {"planning_steps": 0} for algo in ("erqlearning", "dynaq", *TREE)},
     "planning-2": {algo: {"planning_steps": 2} for algo in ("erqlearning", "dynaq", *TREE)},
+    "max-leaves-16k": {algo: {"max_leaves": 16_384} for algo in TREE},
+    "bins-6": _all({"bins": 6}),
+    "bins-6-planning-0": {algo: {"bins": 6, "planning_steps": 0} for algo in TREE},
 }
 
 
@@ -111,6 +114,10 @@ def t_interval(values: list[float]) -> tuple[float, float, float]:
     critical = {2: 12.71, 3: 4.30, 4: 3.18, 5: 2.78, 6: 2.57, 7: 2.45, 8: 2.36, 9: 2.31, 10: 2.26}.get(len(values), 2.0)
     half = critical * statistics.stdev(values) / math.sqrt(len(values))
     return mean, mean - half, mean + half
+
+
+def _describe(info: dict[str, str | int | None]) -> str:
+    return f"{info['cpu']} ({info['usable_cores']} usable cores), Python {info['python']}"
 
 
 def table(results: list[dict[str, Any]], variants: list[str]) -> str:
@@ -193,9 +200,9 @@ def main() -> None:
     header = (
         f"## {', '.join(args.variants)}{f' at {args.budget_scale:g}x the budgets' if args.budget_scale != 1.0 else ''}\n\n"
         f"Written by `{command}`, commit {git_commit()}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
-        f"{machine()}; {len(jobs)} runs in {wall / 60:.1f} min with {args.workers} workers. Each cell: the mean greedy "
-        f"evaluation return over seeds 0-{args.seeds - 1} ({args.eval_episodes} episodes each on an env seeded apart "
-        "from training) [95% t-interval] · median learning steps/s."
+        f"{_describe(machine())}; {len(jobs)} runs in {wall / 60:.1f} min with {args.workers} workers. Each cell: the "
+        f"mean greedy evaluation return over seeds 0-{args.seeds - 1} ({args.eval_episodes} episodes each on an env "
+        "seeded apart from training) [95% t-interval] · median learning steps/s."
     )
     update_section(args.output, key, header + "\n\n" + body, "Classic control: gymnasium's MountainCar, Acrobot, CartPole")
     raw = args.output.with_suffix(".json")
