@@ -126,6 +126,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=20, help="trials per mode and fault (default 20)")
     parser.add_argument("--deadline", type=float, default=90.0, help="seconds before a trial counts as a hang")
     parser.add_argument("--output", default=str(ROOT / "docs" / "planner.md"), help="report file, or - for stdout")
+    parser.add_argument(
+        "--no-shm-check",
+        action="store_true",
+        help="report new /dev/shm entries but do not fail on them (other processes running beside the trials, e.g. "
+        "parallel tests, create their own; the planner's memory is a memfd that never appears there)",
+    )
     args = parser.parse_args(argv)
     rows = []
     for mode in ("lockstep", "async"):
@@ -162,7 +168,10 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
     else:
         update_section(Path(args.output), "fault-injection", "## Fault injection\n\n" + text, "The planner process")
-    failed = any(s["hangs"] or s["crashes"] or s["leaked_processes"] or s["leaked_segments"] for *_, s in rows)
+    failed = any(
+        s["hangs"] or s["crashes"] or s["leaked_processes"] or (s["leaked_segments"] and not args.no_shm_check)
+        for *_, s in rows
+    )
     return 1 if failed else 0
 
 

@@ -439,8 +439,11 @@ def test_fault_injection_script_quick(tmp_path):
     """scripts/planner_faults.py with one trial per mode and fault: every fault a clear error, nothing leaked."""
     output = tmp_path / "planner.md"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # beside other xdist workers, /dev/shm gains their entries (semaphores, killed workers' leftovers): not ours to count
+    alone = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) <= 1
+    shm = [] if alone else ["--no-shm-check"]
     result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "planner_faults.py"), "--trials", "1", "--output", str(output)],
+        [sys.executable, str(ROOT / "scripts" / "planner_faults.py"), "--trials", "1", "--output", str(output), *shm],
         capture_output=True,
         text=True,
         timeout=280,
@@ -454,7 +457,8 @@ def test_fault_injection_script_quick(tmp_path):
     ]
     assert len(rows) == 4
     for row in rows:
-        assert row[3] == "1" and row[5:9] == ["0", "0", "0", "0"]  # a clear error; no hang, crash or leak
+        # a clear error; no hang, crash or leaked process (nor /dev/shm entry, when nothing else runs beside)
+        assert row[3] == "1" and row[5:8] == ["0", "0", "0"] and (row[8] == "0" or not alone)
 
 
 @pytest.mark.slow
