@@ -160,7 +160,71 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
         help="also compile the fast path of gymnasium envs (default: True)",
     )
     compile_kernels.set_defaults(command_parser=compile_kernels)
+    add_sweep_arguments(commands.add_parser("sweep", help="tune hyperparameters with Optuna", description=SWEEP_DESCRIPTION))
     return parser
+
+
+SWEEP_DESCRIPTION = (
+    "Tune an algorithm's hyperparameters with Optuna, rl-zoo3 style. Run the same command in several processes or on "
+    "several machines with the same --study-name and --storage to share one study (docs/sweeps.md)."
+)
+
+
+def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``sweep`` flags (rl-zoo3's names where it has them)."""
+    parser.add_argument("--algo", required=True, choices=list(ALGORITHMS))
+    parser.add_argument("--env", required=True, help="a registered env id")
+    parser.add_argument("--n-trials", type=int, default=10, help="trials this worker runs")
+    parser.add_argument("--max-total-trials", type=int, default=None, help="finished trials of the whole study")
+    parser.add_argument("--n-jobs", type=int, default=1, help="trials run at once in this process (threads)")
+    parser.add_argument("--study-name", default=None, help="default: <algo>_<env>")
+    parser.add_argument(
+        "--storage", default=None, help="a .log journal file (default: <output-dir>/study.log) or an Optuna URL"
+    )
+    parser.add_argument("--n-timesteps", type=int, default=50_000, help="the budget of each trial")
+    parser.add_argument("--n-evaluations", type=int, default=5, help="intermediate reports per trial (for pruning)")
+    parser.add_argument("--n-eval-episodes", type=int, default=5, help="greedy episodes per evaluation (other envs)")
+    parser.add_argument("--sampler", default="tpe", choices=["tpe", "random"])
+    parser.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
+    parser.add_argument("--n-startup-trials", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0, help="the study seed; trial k learns from a seed derived from it and k")
+    parser.add_argument("--output-dir", default="sweeps", help="trials.csv, the best entry <algo>.yml, the journal")
+    parser.add_argument(
+        "-p", "--params", nargs="*", metavar="KEY=VALUE", default=[], help="settings every trial gets (e.g. bins=20)"
+    )
+    parser.set_defaults(command_parser=parser)
+
+
+def _run_sweep(namespace: argparse.Namespace) -> int:
+    from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep
+
+    try:
+        check_env_id(namespace.env)
+        settings = SweepSettings(
+            algo=namespace.algo,
+            env=namespace.env,
+            n_trials=namespace.n_trials,
+            max_total_trials=namespace.max_total_trials,
+            n_jobs=namespace.n_jobs,
+            study_name=namespace.study_name,
+            storage=namespace.storage,
+            n_timesteps=namespace.n_timesteps,
+            n_evaluations=namespace.n_evaluations,
+            n_eval_episodes=namespace.n_eval_episodes,
+            sampler=namespace.sampler,
+            pruner=namespace.pruner,
+            n_startup_trials=namespace.n_startup_trials,
+            seed=namespace.seed,
+            output_dir=namespace.output_dir,
+            fixed=parse_overrides(namespace.params),
+        )
+    except (CLIError, ExperimentError) as error:
+        namespace.command_parser.error(str(error))
+    try:
+        run_sweep(settings)
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------- envs
@@ -562,6 +626,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
     namespace = parser.parse_args(argv)
     if namespace.command == "compile":
         return _run_compile(namespace)
+    if namespace.command == "sweep":
+        return _run_sweep(namespace)
     return _run_train(namespace.command_parser, namespace, shlex.join([prog, *argv]))
 
 

@@ -1,0 +1,361 @@
+"""Hyperparameter sweeps with Optuna, in rl-zoo3's terms (``-optimize``): ``sb3-ertsq sweep`` and ``scripts/sweep.py``.
+
+One study, any number of worker processes: each runs ``--n-trials`` trials of the same study in the same storage.
+The default storage is a journal file in the output folder (no server; Optuna's ``JournalStorage``), as is any
+``--storage`` path ending in ``.log`` (rl-zoo3's convention); an Optuna URL (``postgresql://...``) spreads the
+study over machines. docs/sweeps.md says how, and what the objective is:
+
+- the built-in envs: the paper's figure of merit as an area: minus the mean length of the episodes of the run
+  (the area under the learning curve per episode; shorter is better), reported after each evaluation interval;
+- any other env: the mean return of ``--n-eval-episodes`` greedy episodes on an env seeded apart from training,
+  reported at each of ``--n-evaluations`` points (so pruning works for both).
+
+Each trial's seed comes from the study seed and the trial number (``trial.user_attrs["seed"]``), so a trial can be
+rerun exactly; a trial that raises (a NaN reward, a bad combination of settings) ends FAIL with the reason in
+``trial.user_attrs["fail_reason"]`` and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_ertsq.experiment.registry import ALGORITHMS, PAPER_THRESHOLDS, ExperimentError
+
+SAMPLERS = ("tpe", "random")
+PRUNERS = ("median", "halving", "none")
+
+
+# ---------------------------------------------------------------------------------------------- search spaces
+def sample_table_params(trial: Any) -> dict[str, Any]:
+    """What every algorithm shares: β, γ, ε (the paper's Tables I and III lie inside: β 0.7/0.9, γ 0.8/0.85, ε 0.05/0.3)."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 0.05, 1.0, log=True),
+        "gamma": trial.suggest_categorical("gamma", [0.8, 0.85, 0.9, 0.95, 0.99, 0.995]),
+        "exploration_rate": trial.suggest_float("exploration_rate", 0.01, 0.3, log=True),
+    }
+
+
+def sample_qlearning_params(trial: Any) -> dict[str, Any]:
+    return sample_table_params(trial)
+
+
+def _planning(trial: Any) -> dict[str, Any]:
+    # the tables' N: 5 (mountain car), 15 (maze)
+    return {"planning_steps": trial.suggest_categorical("planning_steps", [1, 2, 5, 10, 15])}
+
+
+def sample_erqlearning_params(trial: Any) -> dict[str, Any]:
+    return {
+        **sample_table_params(trial),
+        **_planning(trial),
+        "buffer_size": trial.suggest_categorical("buffer_size", [1_000, 10_000, 100_000]),
+        "replacement": trial.suggest_categorical("replacement", ["time", "reward"]),
+    }
+
+
+def sample_dynaq_params(trial: Any) -> dict[str, Any]:
+    return {**sample_table_params(trial), **_planning(trial)}
+
+
+def sample_treedynaq_params(trial: Any) -> dict[str, Any]:
+    # σ²_sth in squared fractions of the range: Table I's 2.0e-5 and Table III's 8.3e-5 (converted) inside
+    return {
+        **sample_table_params(trial),
+        **_planning(trial),
+        "sample_threshold": trial.suggest_categorical("sample_threshold", [5, 10, 15, 20]),
+        "state_variance_threshold": trial.suggest_float("state_variance_threshold", 1e-6, 1e-3, log=True),
+        "reward_variance_threshold": trial.suggest_float("reward_variance_threshold", 1e-3, 100.0, log=True),
+        "terminal_variance_threshold": trial.suggest_categorical("terminal_variance_threshold", [None, 0.01]),
+    }
+
+
+def sample_ertsq_params(trial: Any) -> dict[str, Any]:
+    # λ over [0, 0.95]: eq. 13's stated [0, 0.5) and Table III's 0.9
+    return {
+        **sample_treedynaq_params(trial),
+        "exploration_weight": trial.suggest_float("exploration_weight", 0.0, 0.95),
+        "delta_q_scale": trial.suggest_categorical("delta_q_scale", ["absolute", "relative"]),
+    }
+
+
+SAMPLE_PARAMS: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "qlearning": sample_qlearning_params,
+    "erqlearning": sample_erqlearning_params,
+    "dynaq": sample_dynaq_params,
+    "treedynaq": sample_treedynaq_params,
+    "ertsq": sample_ertsq_params,
+}
+
+
+# ---------------------------------------------------------------------------------------------- settings
+@dataclass
+class SweepSettings:
+    """One worker's sweep (rl-zoo3's flag names)."""
+
+    algo: str
+    env: str
+    n_trials: int = 10
+    max_total_trials: int | None = None
+    n_jobs: int = 1
+    study_name: str | None = None
+    storage: str | None = None
+    n_timesteps: int = 50_000
+    n_evaluations: int = 5
+    n_eval_episodes: int = 5
+    sampler: str = "tpe"
+    pruner: str = "median"
+    n_startup_trials: int = 5
+    seed: int = 0
+    output_dir: str = "sweeps"
+    fixed: dict[str, Any] | None = None  # constructor arguments every trial gets (e.g. bins, bounds)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise ExperimentError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
+        for name, low in (("n_trials", 1), ("n_jobs", 1), ("n_timesteps", 1), ("n_evaluations", 1), ("n_eval_episodes", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ExperimentError(f"{name} must be an int >= {low}, got {value!r}")
+        if self.sampler not in SAMPLERS:
+            raise ExperimentError(f"sampler must be one of {', '.join(SAMPLERS)}, got {self.sampler!r}")
+        if self.pruner not in PRUNERS:
+            raise ExperimentError(f"pruner must be one of {', '.join(PRUNERS)}, got {self.pruner!r}")
+
+    @property
+    def name(self) -> str:
+        return self.study_name or f"{self.algo}_{self.env}"
+
+    @property
+    def paper_metric(self) -> bool:
+        """Whether trials are scored by the paper's metric (the built-in envs) or by the evaluation return."""
+        return self.env in PAPER_THRESHOLDS
+
+
+def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_hint: int = 1) -> Any:
+    """The Optuna storage: a journal file by default or for a ``.log`` path, else the URL as given.
+
+    SQLite is warned about when more than one worker may write: it locks the whole file per write, and concurrent
+    workers fail with "database is locked" (use the journal file or PostgreSQL).
+    """
+    import optuna
+    from optuna.storages.journal import JournalFileBackend
+
+    if storage is None or storage.endswith(".log"):
+        path = output_dir / "study.log" if storage is None else Path(storage)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+    if "://" not in storage:
+        raise ExperimentError(f"--storage must be a path ending in .log or an Optuna URL (postgresql://...), got {storage!r}")
+    if storage.startswith("sqlite") and max(n_jobs, workers_hint) > 1:
+        warnings.warn(
+            "SQLite storage with more than one worker: SQLite locks the whole file on every write, so concurrent workers "
+            "fail with 'database is locked'; use a journal file (--storage study.log) or PostgreSQL",
+            UserWarning,
+            stacklevel=2,
+        )
+    return storage
+
+
+def trial_seed(study_seed: int, trial_number: int) -> int:
+    """A trial's seed: from the study seed and the trial number, so that a trial can be rerun exactly."""
+    return (study_seed * 1_000_003 + trial_number) % 2**31
+
+
+def _sampler(settings: SweepSettings) -> Any:
+    import optuna
+
+    # workers of one study must not draw the same start-up points: each process seeds its sampler apart
+    seed = (settings.seed * 7919 + os.getpid()) % 2**31
+    if settings.sampler == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=settings.n_startup_trials, multivariate=False)
+
+
+def _pruner(settings: SweepSettings) -> Any:
+    import optuna
+
+    if settings.pruner == "median":
+        return optuna.pruners.MedianPruner(n_startup_trials=settings.n_startup_trials, n_warmup_steps=1)
+    if settings.pruner == "halving":
+        return optuna.pruners.SuccessiveHalvingPruner()
+    return optuna.pruners.NopPruner()
+
+
+# ---------------------------------------------------------------------------------------------- the objective
+class _Report(BaseCallback):
+    """Every ``interval`` steps: score the run so far, report it to the trial, stop learning if it is pruned."""
+
+    def __init__(self, trial: Any, interval: int, score: Callable[[], float]) -> None:
+        super().__init__()
+        self.trial, self.interval, self.score = trial, interval, score
+        self.next_at, self.step, self.pruned, self.last = interval, 0, False, -math.inf
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps < self.next_at:
+            return True
+        self.next_at += self.interval
+        self.last = self.score()
+        self.trial.report(self.last, self.step)
+        self.step += 1
+        if self.trial.should_prune():
+            self.pruned = True
+            return False
+        return True
+
+
+class _Lengths(BaseCallback):
+    """The length of every episode the run ends (the paper's learning curve)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lengths: list[int] = []
+
+    def _on_step(self) -> bool:
+        for info in self.locals["infos"]:
+            episode = info.get("episode")
+            if episode is not None:
+                self.lengths.append(int(episode["l"]))
+        return True
+
+
+def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, trial: Any = None) -> float:
+    """Learn with ``params`` from ``seed`` and score the run as the sweep does (reporting to ``trial`` if given)."""
+    import optuna
+
+    model = ALGORITHMS[settings.algo](settings.env, seed=seed, **{**(settings.fixed or {}), **params})
+    lengths = _Lengths()
+
+    def score() -> float:
+        if settings.paper_metric:
+            # minus the area under the learning curve per episode; a run that ended no episode scores its budget
+            return -float(np.mean(lengths.lengths)) if lengths.lengths else -float(settings.n_timesteps)
+        env = Monitor(gym.make(settings.env))
+        env.reset(seed=seed + 1_000_000)
+        returns, _ = evaluate_policy(
+            model, env, n_eval_episodes=settings.n_eval_episodes, deterministic=True, return_episode_rewards=True
+        )
+        env.close()
+        return float(np.mean(returns))
+
+    callbacks: list[BaseCallback] = [lengths]
+    report = None
+    if trial is not None:
+        report = _Report(trial, max(settings.n_timesteps // settings.n_evaluations, 1), score)
+        callbacks.append(report)
+    with model:
+        model.learn(settings.n_timesteps, callback=callbacks, log_interval=None)
+        if report is not None and report.pruned:
+            raise optuna.TrialPruned(f"pruned at evaluation {report.step} with {report.last:g}")
+        return score()
+
+
+def objective(settings: SweepSettings) -> Callable[[Any], float]:
+    def run(trial: Any) -> float:
+        seed = trial_seed(settings.seed, trial.number)
+        trial.set_user_attr("seed", seed)
+        params = SAMPLE_PARAMS[settings.algo](trial)
+        try:
+            value = trial_value(settings, params, seed, trial)
+        except Exception as error:
+            if type(error).__name__ == "TrialPruned":
+                raise
+            trial.set_user_attr("fail_reason", f"{type(error).__name__}: {error}")
+            raise
+        if not math.isfinite(value):
+            trial.set_user_attr("fail_reason", f"the objective is not finite ({value})")
+            raise ValueError(f"trial {trial.number}: the objective is not finite ({value})")
+        return value
+
+    return run
+
+
+# ---------------------------------------------------------------------------------------------- the sweep
+def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], None] = print) -> Any:
+    """Run this worker's trials of the study (created or resumed), then write the study's results; returns it."""
+    import optuna
+    from optuna.study import MaxTrialsCallback
+    from optuna.trial import TrialState
+
+    output = Path(settings.output_dir)
+    output.mkdir(parents=True, exist_ok=True)
+    storage = resolve_storage(settings.storage, output, settings.n_jobs)
+    study = optuna.create_study(
+        study_name=settings.name,
+        storage=storage,
+        direction="maximize",
+        sampler=_sampler(settings),
+        pruner=pruner if pruner is not None else _pruner(settings),
+        load_if_exists=True,
+    )
+    callbacks = []
+    if settings.max_total_trials is not None:
+        # finished trials only: a dead worker's RUNNING trial does not count against the budget
+        done = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
+        callbacks.append(MaxTrialsCallback(settings.max_total_trials, states=done))
+        finished = len(study.get_trials(deepcopy=False, states=done))
+        if finished >= settings.max_total_trials:
+            limit = settings.max_total_trials
+            log(f"the study {settings.name} has {finished} finished trials already (--max-total-trials {limit})")
+            write_results(study, settings)
+            return study
+    study.optimize(
+        objective(settings), n_trials=settings.n_trials, n_jobs=settings.n_jobs, callbacks=callbacks, catch=(Exception,)
+    )
+    write_results(study, settings)
+    where = settings.storage if settings.storage and "://" in settings.storage else str(output / "study.log")
+    log(f"results in {output}/; watch the study with: optuna-dashboard {where}")
+    return study
+
+
+def write_results(study: Any, settings: SweepSettings) -> None:
+    """``trials.csv`` (every trial: number, state, value, seed, params, fail reason) and, once a trial completed,
+    ``<algo>.yml``: the best trial as an rl-zoo3-style entry that ``sb3-ertsq train --hyperparams`` takes."""
+    from optuna.trial import TrialState
+
+    output = Path(settings.output_dir)
+    trials = study.get_trials(deepcopy=False)
+    names = sorted({name for trial in trials for name in trial.params})
+    with open(output / "trials.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["number", "state", "value", "seed", *names, "fail_reason"])
+        for trial in trials:
+            writer.writerow(
+                [trial.number, trial.state.name, trial.value, trial.user_attrs.get("seed")]
+                + [trial.params.get(name) for name in names]
+                + [trial.user_attrs.get("fail_reason", "")]
+            )
+    if not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        return
+    best = study.best_trial
+    entry = {**(settings.fixed or {}), **best.params, "n_timesteps": settings.n_timesteps}
+    metric = "minus the mean episode length" if settings.paper_metric else "the mean greedy return"
+    header = (
+        f"# Best of study {settings.name}: trial {best.number}, value {best.value:.6g}, seed {best.user_attrs.get('seed')}\n"
+        f"# (sb3-ertsq sweep; objective: {metric})\n"
+    )
+    (output / f"{settings.algo}.yml").write_text(header + yaml.safe_dump({settings.env: _plain(entry)}, sort_keys=False))
+
+
+def _plain(value: Any) -> Any:
+    """Tuples and numpy scalars as YAML's plain lists and numbers."""
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -1,0 +1,169 @@
+"""Hyperparameter sweeps (sb3_ertsq.experiment.sweep) on a real Optuna journal file, with real worker processes."""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import optuna
+import pytest
+import yaml
+from optuna.trial import TrialState
+
+from sb3_ertsq.cli import main
+from sb3_ertsq.experiment.hyperparams import load_hyperparams
+from sb3_ertsq.experiment.sweep import SAMPLE_PARAMS, SweepSettings, resolve_storage, run_sweep, trial_value
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def journal(path: Path) -> optuna.storages.JournalStorage:
+    from optuna.storages.journal import JournalFileBackend
+
+    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+
+def quiet(message: str) -> None:
+    pass
+
+
+def test_a_sweep_writes_its_results_and_the_best_entry_reproduces_its_value(tmp_path):
+    """Three trials on the default journal file; the best YAML entry, trained with the trial's seed through the
+    hyperparameter loader, gives exactly the trial's value (the round trip of issue 11)."""
+    settings = SweepSettings(
+        "qlearning", "MountainCarEnv-v0", n_trials=3, n_timesteps=40_000, n_evaluations=2, output_dir=str(tmp_path)
+    )
+    study = run_sweep(settings, log=quiet)
+    trials = study.get_trials()
+    assert len({t.value for t in trials}) > 1  # the settings matter: the round trip below is not a tie
+    assert [t.number for t in trials] == [0, 1, 2]
+    assert all(t.state == TrialState.COMPLETE for t in trials)
+    assert [t.user_attrs["seed"] for t in trials] == [0, 1, 2]
+    assert (tmp_path / "study.log").stat().st_size > 0
+    rows = list(csv.DictReader((tmp_path / "trials.csv").read_text().splitlines()))
+    assert [row["state"] for row in rows] == ["COMPLETE"] * 3
+    entry, notice = load_hyperparams(tmp_path / "qlearning.yml", "MountainCarEnv-v0")
+    assert notice is None and entry["n_timesteps"] == 40_000
+    entry.pop("n_timesteps")
+    best = study.best_trial
+    assert trial_value(settings, entry, best.user_attrs["seed"]) == best.value
+
+
+def test_rerunning_the_command_resumes_the_study_within_the_total_budget(tmp_path):
+    args = ["sweep", "--algo", "qlearning", "--env", "MountainCarEnv-v0", "--n-timesteps", "2000", "--n-evaluations", "1"]
+    args += ["--output-dir", str(tmp_path), "--n-trials", "2", "--max-total-trials", "3"]
+    assert main(args) == 0
+    assert main(args) == 0  # resumes: one more trial reaches the study's budget of 3
+    study = optuna.load_study(study_name="qlearning_MountainCarEnv-v0", storage=journal(tmp_path / "study.log"))
+    assert len(study.get_trials(states=(TrialState.COMPLETE,))) == 3
+    assert main(args) == 0  # nothing left to do
+    assert len(study.get_trials()) == 3
+
+
+def test_a_pruner_that_always_prunes_prunes_every_trial(tmp_path):
+    settings = SweepSettings("dynaq", "MazeEnv-v0", n_trials=2, n_timesteps=2_000, n_evaluations=4, output_dir=str(tmp_path))
+    study = run_sweep(settings, pruner=optuna.pruners.ThresholdPruner(lower=math.inf), log=quiet)
+    assert [t.state for t in study.get_trials()] == [TrialState.PRUNED, TrialState.PRUNED]
+    assert not (tmp_path / "dynaq.yml").exists()  # no completed trial, no best entry
+    assert all(len(t.intermediate_values) == 1 for t in study.get_trials())  # stopped at the first report
+
+
+class NaNRewardEnv(gym.Env):
+    """A 1-D env whose third step gives a NaN reward."""
+
+    observation_space = gym.spaces.Box(0.0, 1.0, shape=(1,))
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.5], dtype=np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        reward = math.nan if self.t == 3 else 0.0
+        return np.array([0.5], dtype=np.float32), reward, False, self.t >= 10, {}
+
+
+def test_a_failing_trial_is_recorded_with_its_reason_and_the_sweep_goes_on(tmp_path):
+    gym.register("NaNRewardTestEnv-v0", entry_point=NaNRewardEnv)
+    try:
+        settings = SweepSettings("qlearning", "NaNRewardTestEnv-v0", n_trials=2, n_timesteps=500, output_dir=str(tmp_path))
+        study = run_sweep(settings, log=quiet)
+    finally:
+        gym.registry.pop("NaNRewardTestEnv-v0")
+    trials = study.get_trials()
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.FAIL]
+    assert all("NonFiniteValueError" in t.user_attrs["fail_reason"] for t in trials)
+    rows = list(csv.DictReader((tmp_path / "trials.csv").read_text().splitlines()))
+    assert all("reward" in row["fail_reason"] for row in rows)
+
+
+def test_other_envs_are_scored_by_the_greedy_return(tmp_path):
+    settings = SweepSettings(
+        "qlearning",
+        "CartPole-v1",
+        n_trials=1,
+        n_timesteps=2_000,
+        n_evaluations=2,
+        output_dir=str(tmp_path),
+        fixed={"bins": 6, "bounds": [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]},
+    )
+    assert not settings.paper_metric
+    study = run_sweep(settings, log=quiet)
+    trial = study.best_trial
+    assert 8 <= trial.value <= 500  # a CartPole return
+    assert len(trial.intermediate_values) == 2
+    entry = yaml.safe_load((tmp_path / "qlearning.yml").read_text())["CartPole-v1"]
+    assert entry["bins"] == 6 and entry["bounds"][0][1] == -3.0
+
+
+def test_every_sampler_gives_arguments_the_constructor_takes():
+    from sb3_ertsq.experiment import ALGORITHMS
+
+    for algo, sample in SAMPLE_PARAMS.items():
+        for seed in range(3):
+            trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=seed)).ask()
+            ALGORITHMS[algo]("MountainCarEnv-v0", **sample(trial)).close()
+
+
+def test_storage_choices(tmp_path):
+    assert isinstance(resolve_storage(None, tmp_path, 1), optuna.storages.JournalStorage)
+    assert isinstance(resolve_storage(str(tmp_path / "x.log"), tmp_path, 1), optuna.storages.JournalStorage)
+    assert resolve_storage("postgresql://u@h/db", tmp_path, 4) == "postgresql://u@h/db"
+    with pytest.warns(UserWarning, match="database is locked"):
+        resolve_storage(f"sqlite:///{tmp_path}/s.db", tmp_path, 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        resolve_storage(f"sqlite:///{tmp_path}/s.db", tmp_path, 1)
+    from sb3_ertsq.experiment import ExperimentError
+
+    with pytest.raises(ExperimentError, match=r"ending in \.log"):
+        resolve_storage("study.db", tmp_path, 1)
+
+
+@pytest.mark.slow
+def test_four_worker_processes_share_one_journal_study(tmp_path):
+    """Four processes, really concurrent, on one journal file: the budget is met, trial numbers are unique, every
+    trial finished COMPLETE."""
+    command = [sys.executable, str(ROOT / "scripts" / "sweep.py")]
+    args = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--n-trials", "2", "--n-timesteps", "3000"]
+    args += ["--n-evaluations", "1", "--output-dir", str(tmp_path), "--study-name", "shared"]
+    workers = [
+        subprocess.Popen([*command, *args], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(4)
+    ]
+    for worker in workers:
+        _, err = worker.communicate(timeout=600)
+        assert worker.returncode == 0, err.decode()[-3000:]
+    study = optuna.load_study(study_name="shared", storage=journal(tmp_path / "study.log"))
+    trials = study.get_trials()
+    assert len(trials) == 8
+    assert sorted(t.number for t in trials) == list(range(8))
+    assert all(t.state == TrialState.COMPLETE for t in trials)
+    assert len({t.user_attrs["seed"] for t in trials}) == 8
