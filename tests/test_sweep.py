@@ -167,3 +167,92 @@ def test_four_worker_processes_share_one_journal_study(tmp_path):
     assert sorted(t.number for t in trials) == list(range(8))
     assert all(t.state == TrialState.COMPLETE for t in trials)
     assert len({t.user_attrs["seed"] for t in trials}) == 8
+
+
+# ---------------------------------------------------------------------------------------------- dead workers, Ctrl-C
+INTERACTIVE_SIGINT = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)"
+RUN_SWEEP_SCRIPT = (
+    f"{INTERACTIVE_SIGINT}; import runpy, sys; sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')"
+)
+
+
+def _start_long_worker(tmp_path: Path) -> subprocess.Popen:
+    args = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--n-trials", "1", "--n-timesteps", str(10**9)]
+    args += ["--n-evaluations", "1000", "--output-dir", str(tmp_path), "--study-name", "s"]
+    return subprocess.Popen(
+        [sys.executable, "-c", RUN_SWEEP_SCRIPT, str(ROOT / "scripts" / "sweep.py"), *args],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def _wait_running(tmp_path: Path, timeout: float = 120.0) -> optuna.Study:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if (tmp_path / "study.log").exists():
+            study = optuna.load_study(study_name="s", storage=journal(tmp_path / "study.log"))
+            running = study.get_trials(states=(TrialState.RUNNING,))
+            if running and "heartbeat" in running[0].user_attrs:
+                return study
+        time.sleep(0.2)
+    raise AssertionError("no trial started")
+
+
+def test_a_killed_workers_trial_is_failed_and_retried_with_its_parameters(tmp_path):
+    """SIGKILL mid-trial leaves the trial RUNNING in the journal; the next worker fails it with the reason and runs it
+    again with the same parameters and seed; the dead trial does not count against --max-total-trials."""
+    import signal
+
+    worker = _start_long_worker(tmp_path)
+    try:
+        study = _wait_running(tmp_path)
+        worker.send_signal(signal.SIGKILL)
+        worker.wait(timeout=30)
+    finally:
+        worker.kill()
+    dead = study.get_trials(states=(TrialState.RUNNING,))[0]
+    settings = SweepSettings(
+        "qlearning", "MazeEnv-v0", n_trials=1, max_total_trials=1, n_timesteps=2_000, study_name="s", output_dir=str(tmp_path)
+    )
+    study = run_sweep(settings, log=quiet)
+    trials = study.get_trials()
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
+    assert "died" in trials[0].user_attrs["fail_reason"] and trials[0].user_attrs["reaped"]
+    assert trials[1].params == dead.params and trials[1].user_attrs["retry_of"] == dead.number
+    assert trials[1].user_attrs["seed"] == dead.user_attrs["seed"]
+
+
+def test_a_trial_whose_heartbeat_stopped_is_reaped(tmp_path):
+    """A RUNNING trial of a worker elsewhere (another host) is failed once its heartbeat is older than the grace."""
+    import time
+
+    from sb3_ertsq.experiment.sweep import reap_dead_trials
+
+    study = optuna.create_study(study_name="h", storage=journal(tmp_path / "h.log"), direction="maximize")
+    fresh, stale = study.ask(), study.ask()
+    for trial, beat in ((fresh, time.time()), (stale, time.time() - 100)):
+        trial.suggest_float("learning_rate", 0.1, 1.0)
+        trial.set_user_attr("worker", "another-host:1")
+        trial.set_user_attr("heartbeat", beat)
+    assert reap_dead_trials(study, grace=30.0, log=quiet) == [stale.number]
+    states = {t.number: t.state for t in study.get_trials()}
+    assert states[fresh.number] == TrialState.RUNNING and states[stale.number] == TrialState.FAIL
+    assert len(study.get_trials(states=(TrialState.WAITING,))) == 1  # queued again
+
+
+def test_ctrl_c_leaves_no_trial_running(tmp_path):
+    import signal
+
+    worker = _start_long_worker(tmp_path)
+    try:
+        study = _wait_running(tmp_path)
+        worker.send_signal(signal.SIGINT)
+        worker.wait(timeout=60)
+    finally:
+        worker.kill()
+    assert worker.returncode == 130
+    states = [t.state for t in study.get_trials()]
+    assert TrialState.RUNNING not in states and states == [TrialState.FAIL]

@@ -17,9 +17,13 @@ rerun exactly; a trial that raises (a NaN reward, a bad combination of settings)
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
+import socket
+import threading
+import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -122,6 +126,8 @@ class SweepSettings:
     seed: int = 0
     output_dir: str = "sweeps"
     fixed: dict[str, Any] | None = None  # constructor arguments every trial gets (e.g. bins, bounds)
+    heartbeat_interval: float = 10.0  # seconds between a running trial's signs of life
+    grace_period: float | None = None  # a RUNNING trial silent this long is dead (default: 3 heartbeats)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -134,6 +140,12 @@ class SweepSettings:
             raise ExperimentError(f"sampler must be one of {', '.join(SAMPLERS)}, got {self.sampler!r}")
         if self.pruner not in PRUNERS:
             raise ExperimentError(f"pruner must be one of {', '.join(PRUNERS)}, got {self.pruner!r}")
+        if not (self.heartbeat_interval > 0):
+            raise ExperimentError(f"heartbeat_interval must be > 0 seconds, got {self.heartbeat_interval!r}")
+
+    @property
+    def grace(self) -> float:
+        return self.grace_period if self.grace_period is not None else 3.0 * self.heartbeat_interval
 
     @property
     def name(self) -> str:
@@ -168,6 +180,26 @@ def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_
             stacklevel=2,
         )
     return storage
+
+
+def rdb_storage(url: str, settings: SweepSettings) -> Any:
+    """An RDB storage (PostgreSQL, ...) with Optuna's own heartbeat: a trial whose worker stops beating for the grace
+    period is failed and retried with the same parameters by whichever worker notices (Optuna >= 4.9 names the
+    callback RetryHeartbeatStaleTrialCallback; older ones RetryFailedTrialCallback)."""
+    import optuna
+
+    storages = optuna.storages
+    if hasattr(storages, "RetryHeartbeatStaleTrialCallback"):
+        retry: dict[str, Any] = {"heartbeat_stale_trial_callback": storages.RetryHeartbeatStaleTrialCallback(max_retry=3)}
+    else:
+        retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=3)}
+    return storages.RDBStorage(
+        url,
+        engine_kwargs={"pool_pre_ping": True},
+        heartbeat_interval=max(int(settings.heartbeat_interval), 1),
+        grace_period=max(int(settings.grace), 2),
+        **retry,
+    )
 
 
 def trial_seed(study_seed: int, trial_number: int) -> int:
@@ -263,10 +295,15 @@ def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, tria
         return score()
 
 
-def objective(settings: SweepSettings) -> Callable[[Any], float]:
+def objective(settings: SweepSettings, heartbeat: Heartbeat | None = None) -> Callable[[Any], float]:
     def run(trial: Any) -> float:
-        seed = trial_seed(settings.seed, trial.number)
-        trial.set_user_attr("seed", seed)
+        # a retried trial keeps the seed of the trial it repeats, so it can finish what that one would have
+        seed = trial.user_attrs.get("seed")
+        if seed is None:
+            seed = trial_seed(settings.seed, trial.number)
+            trial.set_user_attr("seed", seed)
+        if heartbeat is not None:
+            heartbeat.add(trial)
         params = SAMPLE_PARAMS[settings.algo](trial)
         try:
             value = trial_value(settings, params, seed, trial)
@@ -275,6 +312,9 @@ def objective(settings: SweepSettings) -> Callable[[Any], float]:
                 raise
             trial.set_user_attr("fail_reason", f"{type(error).__name__}: {error}")
             raise
+        finally:
+            if heartbeat is not None:
+                heartbeat.remove(trial)
         if not math.isfinite(value):
             trial.set_user_attr("fail_reason", f"the objective is not finite ({value})")
             raise ValueError(f"trial {trial.number}: the objective is not finite ({value})")
@@ -283,16 +323,114 @@ def objective(settings: SweepSettings) -> Callable[[Any], float]:
     return run
 
 
+# ---------------------------------------------------------------------------------------------- liveness (journal)
+WORKER = f"{socket.gethostname()}:{os.getpid()}"
+
+
+class Heartbeat:
+    """Writes ``heartbeat`` (a time) on the trials this process runs, every ``interval`` seconds, from a thread.
+
+    Optuna's journal storage has no heartbeat of its own: a worker killed mid-trial leaves its trial RUNNING for
+    ever. :func:`reap_dead_trials` fails such trials (and queues them again) once their heartbeat is older than the
+    grace period, or at once when their worker was a process of this machine that no longer exists.
+    """
+
+    def __init__(self, study: Any, interval: float) -> None:
+        self.study, self.interval = study, interval
+        self.running: set[int] = set()
+        self.lock = threading.Lock()
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._beat, name="sb3_ertsq-sweep-heartbeat", daemon=True)
+        self.thread.start()
+
+    def add(self, trial: Any) -> None:
+        trial.set_user_attr("worker", WORKER)
+        trial.set_user_attr("heartbeat", time.time())
+        with self.lock:
+            self.running.add(trial._trial_id)
+
+    def remove(self, trial: Any) -> None:
+        with self.lock:
+            self.running.discard(trial._trial_id)
+
+    def _beat(self) -> None:
+        while not self.stopped.wait(self.interval):
+            with self.lock:
+                ids = list(self.running)
+            for trial_id in ids:
+                with contextlib.suppress(Exception):  # a trial that just finished cannot take attributes
+                    self.study._storage.set_trial_user_attr(trial_id, "heartbeat", time.time())
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.thread.join(timeout=5.0)
+
+
+def _worker_gone(worker: str) -> bool:
+    host, _, pid = worker.rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def reap_dead_trials(study: Any, grace: float, log: Callable[[str], None] = print) -> list[int]:
+    """Fail the RUNNING trials whose worker is dead, and queue each again with its parameters and seed."""
+    from optuna.trial import TrialState
+
+    reaped = []
+    now = time.time()
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        worker = trial.user_attrs.get("worker")
+        beat = trial.user_attrs.get("heartbeat", trial.datetime_start.timestamp() if trial.datetime_start else now)
+        dead = (worker is not None and worker != WORKER and _worker_gone(worker)) or now - beat > grace
+        if not dead:
+            continue
+        reason = f"its worker {worker} died (no heartbeat for {now - beat:.0f} s)"
+        study._storage.set_trial_user_attr(trial._trial_id, "fail_reason", reason)
+        study._storage.set_trial_user_attr(trial._trial_id, "reaped", True)
+        if not study._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL):
+            continue  # another worker reaped it first
+        study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number, "seed": trial.user_attrs.get("seed")})
+        reaped.append(trial.number)
+        log(f"trial {trial.number}: {reason}; failed and queued again with the same parameters")
+    return reaped
+
+
+class _StopAtTotal:
+    """Stop this worker once the study has ``total`` finished trials (reaped ones excluded: their retry counts)."""
+
+    def __init__(self, total: int) -> None:
+        self.total = total
+
+    def __call__(self, study: Any, trial: Any) -> None:
+        if finished_trials(study) >= self.total:
+            study.stop()
+
+
+def finished_trials(study: Any) -> int:
+    from optuna.trial import TrialState
+
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL))
+    return sum(1 for trial in done if not trial.user_attrs.get("reaped"))
+
+
 # ---------------------------------------------------------------------------------------------- the sweep
 def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], None] = print) -> Any:
     """Run this worker's trials of the study (created or resumed), then write the study's results; returns it."""
     import optuna
-    from optuna.study import MaxTrialsCallback
-    from optuna.trial import TrialState
 
     output = Path(settings.output_dir)
     output.mkdir(parents=True, exist_ok=True)
     storage = resolve_storage(settings.storage, output, settings.n_jobs)
+    journal = isinstance(storage, optuna.storages.JournalStorage)
+    if not journal:
+        storage = rdb_storage(storage, settings)
     study = optuna.create_study(
         study_name=settings.name,
         storage=storage,
@@ -301,21 +439,34 @@ def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], 
         pruner=pruner if pruner is not None else _pruner(settings),
         load_if_exists=True,
     )
-    callbacks = []
+    if journal:
+        reap_dead_trials(study, settings.grace, log)
+    callbacks: list[Any] = []
     if settings.max_total_trials is not None:
-        # finished trials only: a dead worker's RUNNING trial does not count against the budget
-        done = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL)
-        callbacks.append(MaxTrialsCallback(settings.max_total_trials, states=done))
-        finished = len(study.get_trials(deepcopy=False, states=done))
+        # finished trials only: a dead worker's RUNNING trial does not count against the budget, nor its reaped FAIL
+        callbacks.append(_StopAtTotal(settings.max_total_trials))
+        finished = finished_trials(study)
         if finished >= settings.max_total_trials:
             limit = settings.max_total_trials
             log(f"the study {settings.name} has {finished} finished trials already (--max-total-trials {limit})")
             write_results(study, settings)
             return study
-    study.optimize(
-        objective(settings), n_trials=settings.n_trials, n_jobs=settings.n_jobs, callbacks=callbacks, catch=(Exception,)
-    )
-    write_results(study, settings)
+    if journal:
+        # other workers may die while this one runs: look before every trial
+        callbacks.append(lambda study, trial: reap_dead_trials(study, settings.grace, log))
+    heartbeat = Heartbeat(study, settings.heartbeat_interval) if journal else None
+    try:
+        study.optimize(
+            objective(settings, heartbeat),
+            n_trials=settings.n_trials,
+            n_jobs=settings.n_jobs,
+            callbacks=callbacks,
+            catch=(Exception,),
+        )
+    finally:
+        if heartbeat is not None:
+            heartbeat.stop()
+        write_results(study, settings)
     where = settings.storage if settings.storage and "://" in settings.storage else str(output / "study.log")
     log(f"results in {output}/; watch the study with: optuna-dashboard {where}")
     return study
