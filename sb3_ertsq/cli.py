@@ -190,6 +190,12 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="the study seed; trial k learns from a seed derived from it and k")
     parser.add_argument("--output-dir", default="sweeps", help="trials.csv, the best entry <algo>.yml, the journal")
     parser.add_argument(
+        "--heartbeat-interval", type=float, default=10.0, help="seconds between a running trial's signs of life"
+    )
+    parser.add_argument(
+        "--grace-period", type=float, default=None, help="a trial silent this long is dead and retried (default: 3 beats)"
+    )
+    parser.add_argument(
         "-p", "--params", nargs="*", metavar="KEY=VALUE", default=[], help="settings every trial gets (e.g. bins=20)"
     )
     parser.set_defaults(command_parser=parser)
@@ -217,6 +223,8 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
             seed=namespace.seed,
             output_dir=namespace.output_dir,
             fixed=parse_overrides(namespace.params),
+            heartbeat_interval=namespace.heartbeat_interval,
+            grace_period=namespace.grace_period,
         )
     except (CLIError, ExperimentError) as error:
         namespace.command_parser.error(str(error))

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import subprocess
 import sys
+import uuid
 import warnings
 from pathlib import Path
 
@@ -256,3 +258,90 @@ def test_ctrl_c_leaves_no_trial_running(tmp_path):
     assert worker.returncode == 130
     states = [t.state for t in study.get_trials()]
     assert TrialState.RUNNING not in states and states == [TrialState.FAIL]
+
+
+# ---------------------------------------------------------------------------------------------- PostgreSQL
+# .ci/run starts a real server (.ci/postgres.sh) and exports its URL; elsewhere these tests say why they skip.
+POSTGRES = os.environ.get("SB3_ERTSQ_TEST_POSTGRES")
+needs_postgres = pytest.mark.skipif(
+    POSTGRES is None, reason="no PostgreSQL server: set SB3_ERTSQ_TEST_POSTGRES (bash .ci/postgres.sh starts one)"
+)
+
+
+def pg_trials(name: str) -> list:
+    """The trials of a PostgreSQL study, through an engine disposed right after (no connection left open)."""
+    storage = optuna.storages.RDBStorage(POSTGRES)
+    try:
+        return optuna.load_study(study_name=name, storage=storage).get_trials()
+    finally:
+        storage.engine.dispose()
+
+
+@needs_postgres
+@pytest.mark.slow
+def test_four_worker_processes_share_one_postgresql_study(tmp_path):
+    """Four processes on one PostgreSQL study: the total budget is met (plus at most one per worker), trial numbers
+    are unique, no lock errors, every trial finished COMPLETE."""
+    name = f"pg-{uuid.uuid4().hex[:8]}"
+    args = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--n-trials", "3", "--max-total-trials", "8"]
+    args += ["--n-timesteps", "3000", "--n-evaluations", "1", "--output-dir", str(tmp_path), "--study-name", name]
+    args += ["--storage", POSTGRES]
+    workers = [
+        subprocess.Popen(
+            [sys.executable, str(ROOT / "scripts" / "sweep.py"), *args],
+            cwd=tmp_path,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+        for _ in range(4)
+    ]
+    for worker in workers:
+        _, err = worker.communicate(timeout=600)
+        assert worker.returncode == 0, err.decode()[-3000:]
+        assert b"locked" not in err and b"OperationalError" not in err
+    trials = pg_trials(name)
+    assert 8 <= len(trials) <= 8 + 4
+    assert sorted(t.number for t in trials) == list(range(len(trials)))
+    assert all(t.state == TrialState.COMPLETE for t in trials)
+
+
+@needs_postgres
+@pytest.mark.slow
+def test_a_killed_workers_postgresql_trial_is_retried_by_optunas_heartbeat(tmp_path):
+    """SIGKILL mid-trial: Optuna's heartbeat (1 s, grace 2 s) lets the next worker fail the stale trial, and the retry
+    callback runs it again with the same parameters (and so, through its user attributes, the same seed)."""
+    import signal
+    import time
+
+    name = f"pg-{uuid.uuid4().hex[:8]}"
+    common = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--study-name", name, "--storage", POSTGRES]
+    common += ["--heartbeat-interval", "1", "--grace-period", "2", "--output-dir", str(tmp_path)]
+    long_run = [*common, "--n-trials", "1", "--n-timesteps", str(10**9), "--n-evaluations", "1000"]
+    worker = subprocess.Popen(
+        [sys.executable, "-c", RUN_SWEEP_SCRIPT, str(ROOT / "scripts" / "sweep.py"), *long_run],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        running: list = []
+        while time.monotonic() < deadline and not running:
+            time.sleep(0.5)
+            try:
+                running = [t for t in pg_trials(name) if t.state == TrialState.RUNNING]
+            except KeyError:
+                pass  # the study is not created yet
+        assert running, "no trial started"
+        time.sleep(1.5)  # a heartbeat or two in the database
+        worker.send_signal(signal.SIGKILL)
+        worker.wait(timeout=30)
+    finally:
+        worker.kill()
+    time.sleep(3)  # past the grace period
+    assert main(["sweep", *common, "--n-trials", "1", "--n-timesteps", "2000", "--n-evaluations", "1"]) == 0
+    trials = pg_trials(name)
+    assert trials[0].state == TrialState.FAIL
+    retried = [t for t in trials[1:] if t.params == trials[0].params]
+    assert retried and retried[0].state == TrialState.COMPLETE
+    assert retried[0].user_attrs["seed"] == trials[0].user_attrs["seed"]

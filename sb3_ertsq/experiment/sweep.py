@@ -189,17 +189,22 @@ def rdb_storage(url: str, settings: SweepSettings) -> Any:
     import optuna
 
     storages = optuna.storages
-    if hasattr(storages, "RetryHeartbeatStaleTrialCallback"):
-        retry: dict[str, Any] = {"heartbeat_stale_trial_callback": storages.RetryHeartbeatStaleTrialCallback(max_retry=3)}
-    else:
-        retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=3)}
-    return storages.RDBStorage(
-        url,
-        engine_kwargs={"pool_pre_ping": True},
-        heartbeat_interval=max(int(settings.heartbeat_interval), 1),
-        grace_period=max(int(settings.grace), 2),
-        **retry,
-    )
+    with warnings.catch_warnings():
+        # Optuna marks the heartbeat as experimental; it is what its docs recommend for many workers
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        if hasattr(storages, "RetryHeartbeatStaleTrialCallback"):
+            callback = storages.RetryHeartbeatStaleTrialCallback(max_retry=3)
+            retry: dict[str, Any] = {"heartbeat_stale_trial_callback": callback}
+        else:
+            retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=3)}
+        return storages.RDBStorage(
+            url,
+            # one engine per process (Optuna's); pre-ping replaces connections the server dropped
+            engine_kwargs={"pool_pre_ping": True},
+            heartbeat_interval=max(int(settings.heartbeat_interval), 1),
+            grace_period=max(int(settings.grace), 2),
+            **retry,
+        )
 
 
 def trial_seed(study_seed: int, trial_number: int) -> int:
@@ -450,6 +455,8 @@ def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], 
             limit = settings.max_total_trials
             log(f"the study {settings.name} has {finished} finished trials already (--max-total-trials {limit})")
             write_results(study, settings)
+            if not journal:
+                storage.engine.dispose()
             return study
     if journal:
         # other workers may die while this one runs: look before every trial
@@ -467,6 +474,8 @@ def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], 
         if heartbeat is not None:
             heartbeat.stop()
         write_results(study, settings)
+        if not journal:
+            storage.engine.dispose()  # close this process's pooled connections to the server
     where = settings.storage if settings.storage and "://" in settings.storage else str(output / "study.log")
     log(f"results in {output}/; watch the study with: optuna-dashboard {where}")
     return study
