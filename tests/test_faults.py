@@ -28,6 +28,7 @@ import pytest
 import torch as th
 import yaml
 from gymnasium import spaces
+from model_files import data_of, members, rewrite, saved, with_data
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
@@ -44,36 +45,6 @@ DATA = Path(__file__).with_name("data")
 # files written by sb3_ertsq 0.1 (SB3's layout, with pickled spaces)
 LEGACY = {ERTSQ: DATA / "ertsq_maze_v0.1.zip", DynaQ: DATA / "dynaq_mountain_car_v0.1.zip"}
 pytestmark = pytest.mark.timeout(300, method="thread")
-
-
-def saved(model: Any) -> bytes:
-    buffer = io.BytesIO()
-    model.save(buffer)
-    return buffer.getvalue()
-
-
-def members(raw: bytes) -> list[str]:
-    return zipfile.ZipFile(io.BytesIO(raw)).namelist()
-
-
-def rewrite(raw: bytes, replace: dict[str, bytes]) -> bytes:
-    """The zip ``raw`` with some members' contents replaced, or added."""
-    out = io.BytesIO()
-    with zipfile.ZipFile(io.BytesIO(raw)) as source, zipfile.ZipFile(out, "w") as target:
-        for name in source.namelist():
-            target.writestr(name, replace.get(name, source.read(name)))
-        for name, content in replace.items():
-            if name not in source.namelist():
-                target.writestr(name, content)
-    return out.getvalue()
-
-
-def data_of(raw: bytes) -> dict[str, Any]:
-    return json.loads(zipfile.ZipFile(io.BytesIO(raw)).read("data"))
-
-
-def with_data(raw: bytes, data: dict[str, Any]) -> io.BytesIO:
-    return io.BytesIO(rewrite(raw, {"data": json.dumps(data).encode()}))
 
 
 # ---------------------------------------------------------------------------------------------------------------

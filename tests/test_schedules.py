@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from model_files import data_of, saved, with_data
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -181,49 +182,24 @@ def test_a_function_is_saved_as_its_current_value_with_a_warning(tmp_path):
     assert callable(again.learning_rate)
 
 
-def test_a_damaged_saved_schedule_is_refused(tmp_path):
-    import io
-    import json
-    import zipfile
-
+def test_a_damaged_saved_schedule_is_refused():
     from sb3_ertsq.common.model_file import DamagedModelFileError
 
-    model = QLearning("MountainCarEnv-v0", learning_rate=LinearSchedule(0.5, 0.1, 1.0))
-    model.save(tmp_path / "m.zip")
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(tmp_path / "m.zip") as source, zipfile.ZipFile(buffer, "w") as target:
-        for item in source.infolist():
-            payload = source.read(item)
-            if item.filename == "data":
-                data = json.loads(payload)
-                data["arguments"]["learning_rate"] = {"schedule": "os.system", "start": 1}
-                payload = json.dumps(data).encode()
-            target.writestr(item, payload)
-    (tmp_path / "bad.zip").write_bytes(buffer.getvalue())
+    raw = saved(QLearning("MountainCarEnv-v0", learning_rate=LinearSchedule(0.5, 0.1, 1.0)))
+    data = data_of(raw)
+    data["arguments"]["learning_rate"] = {"schedule": "os.system", "start": 1}
     with pytest.raises(DamagedModelFileError, match="learning_rate"):
-        QLearning.load(tmp_path / "bad.zip")
+        QLearning.load(with_data(raw, data))
 
 
-def test_files_without_the_exploration_arguments_load(tmp_path):
+def test_files_without_the_exploration_arguments_load():
     """Files written before exploration_fraction & co. existed take their defaults."""
-    import io
-    import json
-    import zipfile
-
     model = QLearning("MountainCarEnv-v0", seed=0)
-    model.save(tmp_path / "m.zip")
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(tmp_path / "m.zip") as source, zipfile.ZipFile(buffer, "w") as target:
-        for item in source.infolist():
-            payload = source.read(item)
-            if item.filename == "data":
-                data = json.loads(payload)
-                for name in ("exploration_fraction", "exploration_initial_eps", "exploration_final_eps"):
-                    del data["arguments"][name]
-                payload = json.dumps(data).encode()
-            target.writestr(item, payload)
-    (tmp_path / "old.zip").write_bytes(buffer.getvalue())
-    loaded = QLearning.load(tmp_path / "old.zip")
+    raw = saved(model)
+    data = data_of(raw)
+    for name in ("exploration_fraction", "exploration_initial_eps", "exploration_final_eps"):
+        del data["arguments"][name]
+    loaded = QLearning.load(with_data(raw, data))
     assert loaded.exploration_fraction is None and loaded.epsilon == model.epsilon
 
 

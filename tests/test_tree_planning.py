@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import zipfile
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from model_files import data_of, members, rewrite
 
 from sb3_ertsq import ERTSQ
 from sb3_ertsq.common.tree_kernels import descend, tree_lookup
@@ -81,8 +85,6 @@ def test_a_file_written_before_the_extensions_loads_as_it_was(tmp_path):
     """Files without state_variance_units / terminal_variance_threshold / delta_q_scale, and with the shorter tree
     params, measured Δi in cells and had no condition 4: they load so, and go on learning exactly as before."""
     import io
-    import json
-    import zipfile
 
     model = ERTSQ(
         "MountainCarEnv-v0",
@@ -93,23 +95,18 @@ def test_a_file_written_before_the_extensions_loads_as_it_was(tmp_path):
     )
     model.learn(3_000)
     model.save(tmp_path / "new.zip")
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(tmp_path / "new.zip") as source, zipfile.ZipFile(buffer, "w") as target:
-        for item in source.infolist():
-            payload = source.read(item)
-            if item.filename == "data":
-                data = json.loads(payload)
-                for name in ("state_variance_units", "terminal_variance_threshold", "delta_q_scale"):
-                    del data["arguments"][name]
-                payload = json.dumps(data).encode()
-            elif item.filename.endswith("tree_params.npy"):
-                params = np.load(io.BytesIO(payload))
-                assert params[-1] == np.inf
-                out = io.BytesIO()
-                np.save(out, params[:-1])
-                payload = out.getvalue()
-            target.writestr(item, payload)
-    (tmp_path / "old.zip").write_bytes(buffer.getvalue())
+    raw = (tmp_path / "new.zip").read_bytes()
+    data = data_of(raw)
+    for name in ("state_variance_units", "terminal_variance_threshold", "delta_q_scale"):
+        del data["arguments"][name]
+    params_member = next(name for name in members(raw) if name.endswith("tree_params.npy"))
+    with zipfile.ZipFile(io.BytesIO(raw)) as archive:
+        params = np.load(io.BytesIO(archive.read(params_member)))
+    assert params[-1] == np.inf
+    shorter = io.BytesIO()
+    np.save(shorter, params[:-1])
+    old_file = rewrite(raw, {"data": json.dumps(data).encode(), params_member: shorter.getvalue()})
+    (tmp_path / "old.zip").write_bytes(old_file)
     old = ERTSQ.load(tmp_path / "old.zip", env="MountainCarEnv-v0")
     assert old.state_variance_units == "cells" and old.terminal_variance_threshold is None
     assert old.delta_q_scale == "absolute"
