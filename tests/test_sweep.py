@@ -55,6 +55,8 @@ def test_a_sweep_writes_its_results_and_the_best_entry_reproduces_its_value(tmp_
     entry.pop("n_timesteps")
     best = study.best_trial
     assert trial_value(settings, entry, best.user_attrs["seed"]) == best.value
+    for plot in ("history.png", "importance.png"):
+        assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_rerunning_the_command_resumes_the_study_within_the_total_budget(tmp_path):

@@ -498,8 +498,11 @@ def write_results(study: Any, settings: SweepSettings) -> None:
                 + [trial.params.get(name) for name in names]
                 + [trial.user_attrs.get("fail_reason", "")]
             )
-    if not study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+    completed = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if not completed:
         return
+    if len(completed) >= 2:
+        write_plots(study, output)
     best = study.best_trial
     entry = {**(settings.fixed or {}), **best.params, "n_timesteps": settings.n_timesteps}
     metric = "minus the mean episode length" if settings.paper_metric else "the mean greedy return"
@@ -508,6 +511,33 @@ def write_results(study: Any, settings: SweepSettings) -> None:
         f"# (sb3-ertsq sweep; objective: {metric})\n"
     )
     (output / f"{settings.algo}.yml").write_text(header + yaml.safe_dump({settings.env: _plain(entry)}, sort_keys=False))
+
+
+def write_plots(study: Any, output: Path) -> None:
+    """``history.png`` (the value of every trial and the best so far) and ``importance.png`` (PED-ANOVA, named
+    explicitly: Optuna 4 defaults to fANOVA, which needs scikit-learn, and Optuna 5 to PED-ANOVA, so naming it makes
+    every supported version compute the same importances)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.visualization import matplotlib as optuna_plots
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna_plots.plot_optimization_history(study)
+        plt.savefig(output / "history.png", dpi=100, bbox_inches="tight")
+        plt.close("all")
+        # with few trials PED-ANOVA says its quantiles coincide (equal importances): the plot says as much
+        warnings.simplefilter("ignore", UserWarning)
+        try:
+            optuna_plots.plot_param_importances(study, evaluator=optuna.importance.PedAnovaImportanceEvaluator())
+        except (ValueError, RuntimeError):
+            plt.close("all")
+            return  # too few distinct trials for importances
+        plt.savefig(output / "importance.png", dpi=100, bbox_inches="tight")
+        plt.close("all")
 
 
 def _plain(value: Any) -> Any:
