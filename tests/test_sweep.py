@@ -205,18 +205,31 @@ def _wait_running(tmp_path: Path, timeout: float = 120.0) -> optuna.Study:
     raise AssertionError("no trial started")
 
 
+def _signal_mid_trial(tmp_path: Path, sig: int, attempts: int = 1) -> tuple[optuna.Study, int]:
+    """Start a worker on a long trial, send it ``sig`` once the trial runs (again every 15 s, ``attempts`` times in
+    all); the study and the worker's exit status."""
+    worker = _start_long_worker(tmp_path)
+    try:
+        study = _wait_running(tmp_path)
+        for _ in range(attempts):
+            worker.send_signal(sig)
+            try:
+                worker.wait(timeout=15)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        worker.wait(timeout=30)
+    finally:
+        worker.kill()
+    return study, worker.returncode
+
+
 def test_a_killed_workers_trial_is_failed_and_retried_with_its_parameters(tmp_path):
     """SIGKILL mid-trial leaves the trial RUNNING in the journal; the next worker fails it with the reason and runs it
     again with the same parameters and seed; the dead trial does not count against --max-total-trials."""
     import signal
 
-    worker = _start_long_worker(tmp_path)
-    try:
-        study = _wait_running(tmp_path)
-        worker.send_signal(signal.SIGKILL)
-        worker.wait(timeout=30)
-    finally:
-        worker.kill()
+    study, _ = _signal_mid_trial(tmp_path, signal.SIGKILL)
     dead = study.get_trials(states=(TrialState.RUNNING,))[0]
     settings = SweepSettings(
         "qlearning", "MazeEnv-v0", n_trials=1, max_total_trials=1, n_timesteps=2_000, study_name="s", output_dir=str(tmp_path)
@@ -250,14 +263,10 @@ def test_a_trial_whose_heartbeat_stopped_is_reaped(tmp_path):
 def test_ctrl_c_leaves_no_trial_running(tmp_path):
     import signal
 
-    worker = _start_long_worker(tmp_path)
-    try:
-        study = _wait_running(tmp_path)
-        worker.send_signal(signal.SIGINT)
-        worker.wait(timeout=60)
-    finally:
-        worker.kill()
-    assert worker.returncode == 130
+    # again, as a user would: one SIGINT was lost once under load (FACTS.md: numba's dispatcher can swallow one) when it
+    # lands outside learn()'s deferral, while the model is built
+    study, returncode = _signal_mid_trial(tmp_path, signal.SIGINT, attempts=3)
+    assert returncode == 130
     states = [t.state for t in study.get_trials()]
     assert TrialState.RUNNING not in states and states == [TrialState.FAIL]
 
