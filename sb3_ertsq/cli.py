@@ -198,6 +198,13 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-p", "--params", nargs="*", metavar="KEY=VALUE", default=[], help="settings every trial gets (e.g. bins=20)"
     )
+    parser.add_argument(
+        "--search",
+        nargs="*",
+        metavar="KEY=[CHOICES]",
+        default=[],
+        help="a categorical parameter to search besides the algorithm's own (e.g. 'bins=[6, 10, 20]')",
+    )
     parser.set_defaults(command_parser=parser)
 
 
@@ -223,6 +230,7 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
             seed=namespace.seed,
             output_dir=namespace.output_dir,
             fixed=parse_overrides(namespace.params),
+            search=parse_overrides(namespace.search),
             heartbeat_interval=namespace.heartbeat_interval,
             grace_period=namespace.grace_period,
         )

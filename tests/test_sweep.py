@@ -20,7 +20,15 @@ from optuna.trial import TrialState
 
 from sb3_ertsq.cli import main
 from sb3_ertsq.experiment.hyperparams import load_hyperparams
-from sb3_ertsq.experiment.sweep import SAMPLE_PARAMS, SweepSettings, resolve_storage, run_sweep, trial_value
+from sb3_ertsq.experiment.registry import ExperimentError
+from sb3_ertsq.experiment.sweep import (
+    SAMPLE_PARAMS,
+    SweepSettings,
+    resolve_storage,
+    run_sweep,
+    sampled_names,
+    trial_value,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -126,6 +134,40 @@ def test_other_envs_are_scored_by_the_greedy_return(tmp_path):
     assert len(trial.intermediate_values) == 2
     entry = yaml.safe_load((tmp_path / "qlearning.yml").read_text())["CartPole-v1"]
     assert entry["bins"] == 6 and entry["bounds"][0][1] == -3.0
+
+
+def test_search_adds_a_categorical_parameter_that_lands_in_the_best_entry(tmp_path):
+    """``--search bins=[4, 6]``: every trial draws bins from the choices, and the best entry holds the drawn value."""
+    args = ["sweep", "--algo", "qlearning", "--env", "CartPole-v1", "--n-timesteps", "1000", "--n-evaluations", "1"]
+    args += ["--output-dir", str(tmp_path), "--n-trials", "3", "--sampler", "random", "--search", "bins=[4, 6]"]
+    args += ["-p", "bounds=[[-2.4, -3, -0.21, -3.5], [2.4, 3, 0.21, 3.5]]"]
+    assert main(args) == 0
+    study = optuna.load_study(study_name="qlearning_CartPole-v1", storage=journal(tmp_path / "study.log"))
+    assert all(t.params["bins"] in (4, 6) for t in study.get_trials())
+    entry = yaml.safe_load((tmp_path / "qlearning.yml").read_text())["CartPole-v1"]
+    assert entry["bins"] == study.best_trial.params["bins"] and entry["bounds"][1] == [2.4, 3, 0.21, 3.5]
+
+
+@pytest.mark.parametrize(
+    ("search", "fixed", "message"),
+    [
+        ({"gamma": [0.9, 0.99]}, None, "searches gamma already"),
+        ({"bins": [4, 6]}, {"bins": 6}, "-p bins=... fixes it"),
+        ({"bins": 6}, None, "non-empty list"),
+        ({"bins": []}, None, "non-empty list"),
+        ({"bins": [[4, 4], 6]}, None, "non-empty list"),
+    ],
+)
+def test_search_refuses_what_it_cannot_search(search, fixed, message):
+    with pytest.raises(ExperimentError, match=message):
+        SweepSettings("qlearning", "CartPole-v1", search=search, fixed=fixed)
+
+
+def test_sampled_names_are_what_each_sampler_searches():
+    for algo, sample in SAMPLE_PARAMS.items():
+        trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+        sample(trial)
+        assert sampled_names(algo) == list(trial.params)
 
 
 def test_every_sampler_gives_arguments_the_constructor_takes():

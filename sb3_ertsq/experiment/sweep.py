@@ -105,6 +105,38 @@ SAMPLE_PARAMS: dict[str, Callable[[Any], dict[str, Any]]] = {
 }
 
 
+class _Names:
+    """A stand-in trial that records the names a sampler suggests (each suggestion returns its first choice)."""
+
+    def __init__(self) -> None:
+        self.names: list[str] = []
+
+    def _suggest(self, name: str, low: Any, *args: Any, **kwargs: Any) -> Any:
+        self.names.append(name)
+        return low
+
+    suggest_float = suggest_int = _suggest
+
+    def suggest_categorical(self, name: str, choices: Any) -> Any:
+        self.names.append(name)
+        return choices[0]
+
+
+def sampled_names(algo: str) -> list[str]:
+    """The names of the hyperparameters ``sample_<algo>_params`` searches."""
+    names = _Names()
+    SAMPLE_PARAMS[algo](names)
+    return names.names
+
+
+def sample_params(trial: Any, algo: str, search: dict[str, list[Any]] | None = None) -> dict[str, Any]:
+    """``sample_<algo>_params(trial)`` plus one categorical choice per entry of ``search`` (``--search``)."""
+    params = SAMPLE_PARAMS[algo](trial)
+    for name, choices in (search or {}).items():
+        params[name] = trial.suggest_categorical(name, choices)
+    return params
+
+
 # ---------------------------------------------------------------------------------------------- settings
 @dataclass
 class SweepSettings:
@@ -126,6 +158,7 @@ class SweepSettings:
     seed: int = 0
     output_dir: str = "sweeps"
     fixed: dict[str, Any] | None = None  # constructor arguments every trial gets (e.g. bins, bounds)
+    search: dict[str, list[Any]] | None = None  # more categorical parameters to search (e.g. bins: [6, 10, 20])
     heartbeat_interval: float = 10.0  # seconds between a running trial's signs of life
     grace_period: float | None = None  # a RUNNING trial silent this long is dead (default: 3 heartbeats)
 
@@ -142,6 +175,24 @@ class SweepSettings:
             raise ExperimentError(f"pruner must be one of {', '.join(PRUNERS)}, got {self.pruner!r}")
         if not (self.heartbeat_interval > 0):
             raise ExperimentError(f"heartbeat_interval must be > 0 seconds, got {self.heartbeat_interval!r}")
+        self._check_search()
+
+    def _check_search(self) -> None:
+        searched = sampled_names(self.algo)
+        for name, choices in (self.search or {}).items():
+            if name in searched:
+                raise ExperimentError(
+                    f"--search {name}: sample_{self.algo}_params searches {name} already; --search adds parameters it "
+                    f"does not search ({', '.join(searched)} are searched), or fix it for every trial with -p {name}=..."
+                )
+            if name in (self.fixed or {}):
+                raise ExperimentError(f"--search {name}: -p {name}=... fixes it for every trial; give one of the two")
+            plain = (type(None), bool, int, float, str)
+            if not isinstance(choices, list) or not choices or not all(isinstance(c, plain) for c in choices):
+                raise ExperimentError(
+                    f"--search {name}: expected a non-empty list of numbers, strings, booleans or null (Optuna's "
+                    f"categorical choices), got {choices!r}"
+                )
 
     @property
     def grace(self) -> float:
@@ -309,7 +360,7 @@ def objective(settings: SweepSettings, heartbeat: Heartbeat | None = None) -> Ca
             trial.set_user_attr("seed", seed)
         if heartbeat is not None:
             heartbeat.add(trial)
-        params = SAMPLE_PARAMS[settings.algo](trial)
+        params = sample_params(trial, settings.algo, settings.search)
         try:
             value = trial_value(settings, params, seed, trial)
         except Exception as error:
@@ -510,7 +561,7 @@ def write_results(study: Any, settings: SweepSettings) -> None:
         f"# Best of study {settings.name}: trial {best.number}, value {best.value:.6g}, seed {best.user_attrs.get('seed')}\n"
         f"# (sb3-ertsq sweep; objective: {metric})\n"
     )
-    (output / f"{settings.algo}.yml").write_text(header + yaml.safe_dump({settings.env: _plain(entry)}, sort_keys=False))
+    (output / f"{settings.algo}.yml").write_text(header + dump_entry(settings.env, entry))
 
 
 def write_plots(study: Any, output: Path) -> None:
@@ -538,6 +589,20 @@ def write_plots(study: Any, output: Path) -> None:
             return  # too few distinct trials for importances
         plt.savefig(output / "importance.png", dpi=100, bbox_inches="tight")
         plt.close("all")
+
+
+class _EntryDumper(yaml.SafeDumper):
+    """rl-zoo3's layout: block mappings, lists on one line (``bounds: [[-2.4, ...], [2.4, ...]]``)."""
+
+
+_EntryDumper.add_representer(
+    list, lambda dumper, data: dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=True)
+)
+
+
+def dump_entry(env_id: str, entry: dict[str, Any]) -> str:
+    """``entry`` as the YAML entry of ``env_id`` in an rl-zoo3-style hyperparameter file."""
+    return yaml.dump({env_id: _plain(entry)}, Dumper=_EntryDumper, sort_keys=False, default_flow_style=False)
 
 
 def _plain(value: Any) -> Any:

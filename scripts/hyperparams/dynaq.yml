@@ -17,3 +17,43 @@ MazeEnv-v0:
   exploration_rate: 0.3
   bins: [60, 60]
   planning_steps: 15
+
+# begin: tuned Acrobot-v1
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
+# best: trial 11 (seed 11), mean greedy return -195.6 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+Acrobot-v1:
+  learning_rate: 0.289721844285354
+  gamma: 0.95
+  exploration_rate: 0.03552801060171354
+  planning_steps: 5
+  bins: 4
+  n_timesteps: 100000
+# end: tuned Acrobot-v1
+
+# begin: tuned MountainCar-v0
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
+# best: trial 15 (seed 15), mean greedy return -162.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+MountainCar-v0:
+  learning_rate: 0.08466959508344044
+  gamma: 0.99
+  exploration_rate: 0.28484922811530466
+  planning_steps: 10
+  bins: 40
+  n_timesteps: 120000
+# end: tuned MountainCar-v0
+
+# begin: tuned CartPole-v1
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
+# best: trial 27 (seed 27), mean greedy return 319.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+CartPole-v1:
+  bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
+  learning_rate: 0.0942108826406508
+  gamma: 0.995
+  exploration_rate: 0.21267900422904223
+  planning_steps: 1
+  bins: 10
+  n_timesteps: 50000
+# end: tuned CartPole-v1

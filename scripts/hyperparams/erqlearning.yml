@@ -21,3 +21,49 @@ MazeEnv-v0:
   planning_steps: 15
   buffer_size: 10_000
   replacement: time
+
+# begin: tuned Acrobot-v1
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
+# best: trial 15 (seed 15), mean greedy return -325.4 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+Acrobot-v1:
+  learning_rate: 0.15840877126858777
+  gamma: 0.85
+  exploration_rate: 0.1836005006961364
+  planning_steps: 5
+  buffer_size: 10000
+  replacement: time
+  bins: 6
+  n_timesteps: 100000
+# end: tuned Acrobot-v1
+
+# begin: tuned MountainCar-v0
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
+# best: trial 20 (seed 20), mean greedy return -115.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+MountainCar-v0:
+  learning_rate: 0.06845332923522589
+  gamma: 0.85
+  exploration_rate: 0.04228085006007581
+  planning_steps: 10
+  buffer_size: 100000
+  replacement: reward
+  bins: 20
+  n_timesteps: 120000
+# end: tuned MountainCar-v0
+
+# begin: tuned CartPole-v1
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
+# best: trial 8 (seed 8), mean greedy return 236.4 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+CartPole-v1:
+  bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
+  learning_rate: 0.07782284326259992
+  gamma: 0.9
+  exploration_rate: 0.09574936382532405
+  planning_steps: 2
+  buffer_size: 10000
+  replacement: time
+  bins: 8
+  n_timesteps: 50000
+# end: tuned CartPole-v1

@@ -15,3 +15,40 @@ MazeEnv-v0:
   gamma: 0.85
   exploration_rate: 0.3
   bins: [60, 60]
+
+# begin: tuned Acrobot-v1
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
+# best: trial 8 (seed 8), mean greedy return -227.8 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+Acrobot-v1:
+  learning_rate: 0.0899517634094012
+  gamma: 0.99
+  exploration_rate: 0.20068010892789756
+  bins: 4
+  n_timesteps: 100000
+# end: tuned Acrobot-v1
+
+# begin: tuned MountainCar-v0
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
+# best: trial 8 (seed 8), mean greedy return -154.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+MountainCar-v0:
+  learning_rate: 0.0899517634094012
+  gamma: 0.99
+  exploration_rate: 0.20068010892789756
+  bins: 10
+  n_timesteps: 120000
+# end: tuned MountainCar-v0
+
+# begin: tuned CartPole-v1
+# Tuned by scripts/tune_classic_control.py (commit 237f78a + uncommitted changes): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
+# best: trial 8 (seed 8), mean greedy return 369.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+CartPole-v1:
+  bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
+  learning_rate: 0.4470353586057446
+  gamma: 0.99
+  exploration_rate: 0.20988545032123873
+  bins: 14
+  n_timesteps: 50000
+# end: tuned CartPole-v1
