@@ -242,6 +242,49 @@ MUTANTS = (
         "        delta_scale = grid.cell_width",
         "state_variance_units='range' measures Δi in grid cells",
     ),
+    # the readings of eq. 13 (ERTSQ's delta_q, planning_counts, exploration_log; docs/study.md)
+    Mutant(
+        "accumulated-delta-q-overwrites",
+        "sb3_ertsq/common/kernels.py",
+        "            a.delta_q[a.cell[k], a.actions[k]] += delta",
+        "            a.delta_q[a.cell[k], a.actions[k]] = delta",
+        "delta_q='accumulated' keeps only the latest |δ| of the real updates",
+    ),
+    Mutant(
+        "accumulated-delta-q-never-reset",
+        "sb3_ertsq/common/tree_planning.py",
+        "    a.delta_q[s, action] = 0.0 if rule & PLAN_ACCUMULATED else abs(delta)",
+        "    a.delta_q[s, action] = abs(delta)",
+        "delta_q='accumulated' is not reset when the pair is planned",
+    ),
+    Mutant(
+        "predicted-delta-q-ignored",
+        "sb3_ertsq/common/tree_planning.py",
+        "        delta_q = predicted_delta_q(a, row, leaf, s, gamma) if rule & PLAN_PREDICTED else a.delta_q[s]",
+        "        delta_q = a.delta_q[s]",
+        "delta_q='predicted' reads the stored ΔQ",
+    ),
+    Mutant(
+        "predicted-delta-q-no-gamma",
+        "sb3_ertsq/common/tree_planning.py",
+        "        out[action] = abs(q_target(a.q, reward, s_next, terminal, gamma) - a.q[s, action]) if known else 0.0",
+        "        out[action] = abs(reward - a.q[s, action]) if known else 0.0",
+        "delta_q='predicted' leaves out γ max Q(s')",
+    ),
+    Mutant(
+        "cell-counts-not-counted",
+        "sb3_ertsq/common/tree_planning.py",
+        "        a.cell_plan_counts[s, 1 + action] += 1",
+        "        a.cell_plan_counts[s, 1] += 1",
+        "planning_counts='cell' counts every planning update as action 0's",
+    ),
+    Mutant(
+        "log1p-ignored",
+        "sb3_ertsq/common/action_selection.py",
+        "        log_count = math.log1p(leaf_count) if leaf_count > 0 else 0.0",
+        "        log_count = math.log(leaf_count) if leaf_count > 1 else 0.0",
+        "exploration_log='log1p' uses log C",
+    ),
 )
 
 

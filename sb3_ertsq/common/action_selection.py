@@ -10,7 +10,8 @@ replaced by ν ∈ [0, 1). What ΔQ is (the caller's choice, see docs/paper-note
 ``delta_q``; its absolute value is used. Conventions where the formula is undefined:
 
 - log C for C <= 1 is taken as 0: no exploration bonus before the leaf has been planned from twice
-  (log 1 = 0 anyway; log 0 is undefined);
+  (log 1 = 0 anyway; log 0 is undefined); ``log1p=True`` (ERTSQ's ``exploration_log="log1p"``, a reading of
+  ours) uses log(1 + C) instead, so that the bonus is there from the first planning update on;
 - ν = 0 with C_Node(i,a) = 0 gives an infinite bonus (unplanned actions first) when log C > 0;
 - λ = 0 drops the bonus term entirely (no 0 * inf).
 
@@ -56,6 +57,7 @@ def select_action(
     nu: float,
     rng: np.ndarray,
     relative: bool = False,
+    log1p: bool = False,
 ) -> int:
     """eq. 13: the action maximizing (1-λ)|ΔQ(s,a)| + λ sqrt(log C_Node(i) / C_Node(i,a)); ties at random.
 
@@ -71,8 +73,12 @@ def select_action(
     :param nu: ν, the stand-in for C_Node(i,a) = 0
     :param rng: PRNG state (int64[4]), drawn from only when actions tie
     :param relative: measure |ΔQ(s, a)| relative to max_b |ΔQ(s, b)| (scale-free; see the module docstring)
+    :param log1p: log(1 + C_Node(i)) in the bonus instead of log C_Node(i) (0 for C <= 1)
     """
-    log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
+    if log1p:
+        log_count = math.log1p(leaf_count) if leaf_count > 0 else 0.0
+    else:
+        log_count = math.log(leaf_count) if leaf_count > 1 else 0.0
     scale = 1.0
     if relative:
         largest = 0.0

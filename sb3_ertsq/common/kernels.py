@@ -114,13 +114,17 @@ def real_updates(a: Any, learning_rate: float, gamma: float) -> None:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def real_updates_tracking(a: Any, learning_rate: float, gamma: float) -> None:
-    """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13)."""
+def real_updates_tracking(a: Any, learning_rate: float, gamma: float, accumulate: bool = False) -> None:
+    """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13), or
+    adding it to what the pair has gathered since it was last planned (``accumulate``)."""
     for k in range(a.cell.shape[0]):
         delta = abs(
             q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], learning_rate, gamma)
         )
-        a.delta_q[a.cell[k], a.actions[k]] = delta
+        if accumulate:
+            a.delta_q[a.cell[k], a.actions[k]] += delta
+        else:
+            a.delta_q[a.cell[k], a.actions[k]] = delta
         a.stats[STAT_REAL_TD] += delta
         a.stats[STAT_REAL_UPDATES] += 1.0
 

@@ -49,6 +49,9 @@ ADDED_ARGUMENTS: dict[str, Any] = {
     "terminal_variance_threshold": None,
     "state_variance_units": "cells",
     "delta_q_scale": "absolute",
+    "delta_q": "latest",
+    "planning_counts": "leaf",
+    "exploration_log": "log",
 }
 # The training counters a model file carries.
 COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "n_envs")

@@ -80,6 +80,7 @@ PLANNER_FIELDS = (
     "rng",
     "stats",
     "delta_q",
+    "cell_plan_counts",
     *component_fields("tree", TreeModel),
     *component_fields("recorded_states", StateMemory),
     "leaf_cache",
@@ -88,6 +89,7 @@ PLANNER_FIELDS = (
     "grid_bins",
     "mu",
     "next_point",
+    "predicted_delta_q",
     *RING_FIELDS,
     "counters",
     "planning_learning_rate",
@@ -104,6 +106,7 @@ def learner_step(
     exploration_rate: float,
     window: int,
     act: bool,
+    accumulate: bool = False,
 ) -> int:
     """The learner's part of one real step: check, eq. 3 on the real transitions, hand them to the planner.
 
@@ -121,7 +124,7 @@ def learner_step(
         a.counters[BLOCKED_AT] = consumed + planned
         return BLOCKED
     # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
-    real_updates_tracking(a, learning_rate, gamma)
+    real_updates_tracking(a, learning_rate, gamma, accumulate)
     for k in range(n):
         slot = (inserted + k) % capacity
         # element by element, as kernels.advance says why

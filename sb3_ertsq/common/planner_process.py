@@ -108,6 +108,7 @@ def _plan(conn: Connection, settings: PlannerSettings) -> None:
         "grid_bins": np.array(settings.grid_bins, dtype=np.int64),
         "mu": np.zeros(len(settings.grid_bins)),
         "next_point": np.zeros(len(settings.grid_bins)),
+        "predicted_delta_q": np.zeros(model.arrays["q_table"].shape[1]),
     }
     struct = make_kernel_arrays(pk.ProcessPlannerArrays, arrays)
     leaf_cache = arrays["leaf_cache"]

@@ -39,6 +39,7 @@ from sb3_ertsq.common.kernels import (
     STAT_PLANNING_UPDATES,
     advance,
     epsilon_greedy,
+    q_target,
     q_update,
     real_updates_tracking,
     step_fault,
@@ -89,18 +90,27 @@ class TreePlanningArrays(structref.StructRefProxy):
     - the step buffers (``STEP_FIELDS``);
     - the tree model's seven arrays ``tree_node_int`` ... ``tree_params`` (:mod:`sb3_ertsq.common.tree_layout`);
     - I_R (:mod:`sb3_ertsq.common.state_memory`): ``recorded_states_rows``, ``_table``, ``_meta``;
-    - ``delta_q`` (S, A): ΔQ of eq. 13, |δ| of each pair's latest update;
+    - ``delta_q`` (S, A): ΔQ of eq. 13, |δ| of each pair's latest update (or, with ``delta_q="accumulated"``, the
+      |δ| of its real updates since it was last planned);
+    - ``cell_plan_counts`` (S, 1 + A), or (1, 1 + A) when unused: C of eq. 13 per cell of discrete(·) instead of per
+      leaf (``planning_counts="cell"``), the total in column 0 and action a's in column 1 + a;
     - derived, never saved: ``leaf_cache`` (the leaf each recorded state was last found in,
       :func:`recorded_state_leaf`), the grid of discrete(·) ``grid_low``, ``grid_high``, ``grid_bins``, and scratch
-      vectors ``mu``, ``next_point`` (d,).
+      vectors ``mu``, ``next_point`` (d,) and ``predicted_delta_q`` (A,).
     """
 
 
-TRANSIENT_FIELDS = ("leaf_cache", "grid_low", "grid_high", "grid_bins", "mu", "next_point")
+TRANSIENT_FIELDS = ("leaf_cache", "grid_low", "grid_high", "grid_bins", "mu", "next_point", "predicted_delta_q")
 define_kernel_arrays(
     TreePlanningArrays,
     TreePlanningArraysType,
-    (*component_fields("tree", TreeModel), *component_fields("recorded_states", StateMemory), "delta_q", *TRANSIENT_FIELDS),
+    (
+        *component_fields("tree", TreeModel),
+        *component_fields("recorded_states", StateMemory),
+        "delta_q",
+        "cell_plan_counts",
+        *TRANSIENT_FIELDS,
+    ),
 )
 
 
@@ -156,35 +166,69 @@ def draw_recorded_state(a: Any) -> tuple[int, int, int]:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def simulated_update(a: Any, row: int, leaf: int, s: int, action: int, learning_rate: float, gamma: float) -> bool:
-    """Algorithm 4, steps 4-6: predict (μ, r̄) for (i_t, ã), i_{t+1} = i_t + μ (eq. 17), eq. 3 on the cells.
-
-    The planning step is counted for eq. 13 either way; when the leaf holds no sample of ã nothing is known to
-    simulate, and no Q-update is made. Returns False when the update would make Q non-finite (it is then not applied).
-    """
-    tree_count_planning(a.tree_node_int, leaf, action)
+def simulated_next_cell(a: Any, row: int, leaf: int, action: int) -> tuple[bool, float, bool, int]:
+    """(known, r̄, terminal, s_{t+1}) that the tree model predicts for I_R's state ``row`` in ``leaf`` and
+    ``action``: i_{t+1} = i_t + μ (eq. 17), kept inside the state space; s_{t+1} is -1 when nothing is known."""
     known, reward, terminal = tree_predict_leaf(a.tree_leaf_stats, a.tree_params, leaf, action, a.mu)
     if not known:
-        return True
+        return False, 0.0, False, -1
     point = a.recorded_states_rows[row]
     for d in range(point.shape[0]):
-        # eq. 17, kept inside the state space
         a.next_point[d] = min(max(point[d] + a.mu[d], a.grid_low[d]), a.grid_high[d])
-    s_next = cell_of(a.next_point, a.grid_low, a.grid_high, a.grid_bins)
+    return True, reward, terminal, cell_of(a.next_point, a.grid_low, a.grid_high, a.grid_bins)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def simulated_update(
+    a: Any, row: int, leaf: int, s: int, action: int, learning_rate: float, gamma: float, rule: int = 0
+) -> bool:
+    """Algorithm 4, steps 4-6: predict (μ, r̄) for (i_t, ã), i_{t+1} = i_t + μ (eq. 17), eq. 3 on the cells.
+
+    The planning step is counted for eq. 13 either way (per leaf, and per cell with ``PLAN_CELL_COUNTS``); when the
+    leaf holds no sample of ã nothing is known to simulate, and no Q-update is made. Returns False when the update
+    would make Q non-finite (it is then not applied).
+    """
+    tree_count_planning(a.tree_node_int, leaf, action)
+    if rule & PLAN_CELL_COUNTS:
+        a.cell_plan_counts[s, 0] += 1
+        a.cell_plan_counts[s, 1 + action] += 1
+    known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
+    if not known:
+        return True
     delta = q_update(a.q, s, action, reward, s_next, terminal, learning_rate, gamma)
     if not math.isfinite(delta):
         return False
-    a.delta_q[s, action] = abs(delta)
+    # ΔQ: this update's |δ|; accumulated: the pair was planned, its account starts again from 0
+    a.delta_q[s, action] = 0.0 if rule & PLAN_ACCUMULATED else abs(delta)
     a.stats[STAT_PLANNING_TD] += abs(delta)
     a.stats[STAT_PLANNING_UPDATES] += 1.0
     return True
 
 
-# The planning action of step 3 of Algorithm 4: ERTS-Q's eq. 13, or tree-based Dyna-Q's uniformly random action;
-# PLAN_EQ13_RELATIVE is eq. 13 with ΔQ relative to the state's largest (ERTSQ's delta_q_scale="relative").
+# The planning action of step 3 of Algorithm 4: ERTS-Q's eq. 13, or tree-based Dyna-Q's uniformly random action.
+# ``rule`` is a set of bits: PLAN_RANDOM, or eq. 13 (0) read as ERTSQ's options say (docs/paper-notes.md):
+# PLAN_EQ13_RELATIVE, ΔQ relative to the state's largest (delta_q_scale="relative"); PLAN_ACCUMULATED, ΔQ the |δ|
+# of real updates since the pair was last planned (delta_q="accumulated"); PLAN_PREDICTED, ΔQ the |δ| the tree's
+# prediction for (i_t, a) would give now (delta_q="predicted"); PLAN_CELL_COUNTS, C per cell of discrete(·)
+# (planning_counts="cell"); PLAN_LOG1P, log(1 + C) in the bonus (exploration_log="log1p").
 PLAN_EQ13 = 0
 PLAN_RANDOM = 1
 PLAN_EQ13_RELATIVE = 2
+PLAN_ACCUMULATED = 4
+PLAN_PREDICTED = 8
+PLAN_CELL_COUNTS = 16
+PLAN_LOG1P = 32
+
+
+@nb.njit(cache=True, error_model="numpy")
+def predicted_delta_q(a: Any, row: int, leaf: int, s: int, gamma: float) -> np.ndarray:
+    """|δ| of eq. 3 for each action as the tree model would simulate it from I_R's state ``row`` now (0 where the
+    leaf holds no sample of the action), in the scratch vector ``a.predicted_delta_q``."""
+    out = a.predicted_delta_q
+    for action in range(out.shape[0]):
+        known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
+        out[action] = abs(q_target(a.q, reward, s_next, terminal, gamma) - a.q[s, action]) if known else 0.0
+    return out
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -195,22 +239,38 @@ def planning_update(
     # step 2: i_t drawn from I_R
     row, leaf, s = draw_recorded_state(a)
     # step 3: the action selection function, eq. 13 (ERTS-Q), or a uniformly random action (ref. [27])
-    if rule == PLAN_RANDOM:
+    if rule & PLAN_RANDOM:
         action = randint(a.rng, a.q.shape[1])
     else:
-        action = select_action(
-            a.delta_q[s],
-            a.tree_node_int,
-            leaf,
-            PLAN_COUNT_A,
-            a.tree_node_int[leaf, PLAN_COUNT],
-            exploration_weight,
-            unvisited_count,
-            a.rng,
-            rule == PLAN_EQ13_RELATIVE,
-        )
+        delta_q = predicted_delta_q(a, row, leaf, s, gamma) if rule & PLAN_PREDICTED else a.delta_q[s]
+        if rule & PLAN_CELL_COUNTS:
+            action = select_action(
+                delta_q,
+                a.cell_plan_counts,
+                s,
+                1,
+                a.cell_plan_counts[s, 0],
+                exploration_weight,
+                unvisited_count,
+                a.rng,
+                (rule & PLAN_EQ13_RELATIVE) != 0,
+                (rule & PLAN_LOG1P) != 0,
+            )
+        else:
+            action = select_action(
+                delta_q,
+                a.tree_node_int,
+                leaf,
+                PLAN_COUNT_A,
+                a.tree_node_int[leaf, PLAN_COUNT],
+                exploration_weight,
+                unvisited_count,
+                a.rng,
+                (rule & PLAN_EQ13_RELATIVE) != 0,
+                (rule & PLAN_LOG1P) != 0,
+            )
     # steps 4-6
-    return simulated_update(a, row, leaf, s, action, learning_rate, gamma)
+    return simulated_update(a, row, leaf, s, action, learning_rate, gamma, rule)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -229,7 +289,7 @@ def tree_planning_step(
     if fault:
         return fault
     # Algorithm 2, step 6: eq. 3 on the real transition, keeping |δ| as ΔQ for eq. 13
-    real_updates_tracking(a, learning_rate, gamma)
+    real_updates_tracking(a, learning_rate, gamma, (rule & PLAN_ACCUMULATED) != 0)
     # steps 4 and 7: i_t into I_R, the transition into the tree model
     learn_model(a)
     # step 8: Algorithm 4, T planning updates per real step
@@ -413,14 +473,20 @@ class TreeModelAlgorithm(TabularAlgorithm):
 
     def _other_array_bytes(self) -> dict[str, int]:
         cells = self.grid.n_cells * self.n_actions
-        return {
+        sizes = {
             "ΔQ of eq. 13 (one per Q-table entry)": 8 * cells,
             f"I_R's leaf cache (state_memory={self.state_memory})": 8 * self.state_memory,
         }
+        if self._counts_per_cell:
+            sizes["planning counts per cell (planning_counts='cell')"] = 8 * (cells + self.grid.n_cells)
+        return sizes
 
     def _setup_learner_state(self) -> None:
         # ΔQ(s, a): |δ| of the pair's latest update, real or simulated (eq. 13 reads it; kept by both methods)
         self.learner_state.add("delta_q", np.zeros((self.grid.n_cells, self.n_actions)))
+        # C of eq. 13 per cell (planning_counts="cell"): total, then one per action; one unused row otherwise
+        rows = self.grid.n_cells if self._counts_per_cell else 1
+        self.learner_state.add("cell_plan_counts", np.zeros((rows, 1 + self.n_actions), dtype=np.int64))
 
     @property
     def tree_model(self) -> TreeModel:
@@ -443,6 +509,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
             "grid_bins": grid.bins,
             "mu": np.zeros(grid.n_dims),
             "next_point": np.zeros(grid.n_dims),
+            "predicted_delta_q": np.zeros(self.n_actions),
         }
 
     # ------------------------------------------------------------------ the planner process (planner != "inline")
@@ -512,17 +579,23 @@ class TreeModelAlgorithm(TabularAlgorithm):
         arrays = {**self._step_arrays(source, state, cell, actions), **planner.channel.arrays}
         struct = make_kernel_arrays(pk.ProcessLearnerArrays, arrays)
         self._act = bind_kernel(pk.learner_act, struct, epsilon)
-        self._send = bind_kernel(pk.learner_step, struct, steps, beta, gamma, epsilon, planner.window, self.planner == "async")
+        accumulate = (rule & PLAN_ACCUMULATED) != 0
+        self._send = bind_kernel(
+            pk.learner_step, struct, steps, beta, gamma, epsilon, planner.window, self.planner == "async", accumulate
+        )
         return self._send
 
     def _rebind_kernel(self, learn_step: Callable[[], int]) -> Callable[[], int]:
         if self.planner == "inline":
             return super()._rebind_kernel(learn_step)
-        _, (_, steps, beta, gamma, epsilon, _, _) = self._step_kernel()
+        _, (rule, steps, beta, gamma, epsilon, _, _) = self._step_kernel()
         assert self._planner is not None
         self._planner.set_learning_rate(beta)
         self._act = rebind_kernel(self._act, epsilon)
-        self._send = rebind_kernel(self._send, steps, beta, gamma, epsilon, self._planner.window, self.planner == "async")
+        accumulate = (rule & PLAN_ACCUMULATED) != 0
+        self._send = rebind_kernel(
+            self._send, steps, beta, gamma, epsilon, self._planner.window, self.planner == "async", accumulate
+        )
         return self._send
 
     def _step_status(self, status: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
@@ -546,12 +619,28 @@ class TreeModelAlgorithm(TabularAlgorithm):
         super()._step_status(status, source, cell, actions)
 
     def _upgrade_arrays(self, arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, np.ndarray]]:
+        learner_state = dict(arrays.get("learner_state", {}))
         # files written before condition 4 hold tree params without σ²_tth: theirs is off (inf)
-        params = arrays.get("learner_state", {}).get("tree_params")
+        params = learner_state.get("tree_params")
         if params is not None and params.shape == (N_PARAMS_FIXED - 1 + self.grid.n_dims,):
-            upgraded = np.append(params, math.inf)
-            return {**arrays, "learner_state": {**arrays["learner_state"], "tree_params": upgraded}}
-        return arrays
+            learner_state["tree_params"] = np.append(params, math.inf)
+        # files written before planning_counts: their counts were per leaf, and no cell count was kept
+        if "cell_plan_counts" not in learner_state and "delta_q" in learner_state:
+            learner_state["cell_plan_counts"] = np.zeros_like(self.learner_state.view("cell_plan_counts"))
+        return {**arrays, "learner_state": learner_state}
+
+    def _learner_state_problems(self, learner_state: dict[str, np.ndarray]) -> list[str]:
+        problems = super()._learner_state_problems(learner_state)
+        counts = learner_state.get("cell_plan_counts")
+        if counts is not None and counts.ndim == 2 and counts.dtype.kind == "i":
+            if np.any(counts < 0) or np.any(counts[:, 0] != counts[:, 1:].sum(axis=1)):
+                problems.append("cell_plan_counts: a cell's total is not the sum of its per-action counts")
+        return problems
+
+    @property
+    def _counts_per_cell(self) -> bool:
+        """Whether C of eq. 13 is kept per cell of discrete(·) (ERTSQ's ``planning_counts="cell"``) besides per leaf."""
+        return False
 
     def _learning_ended(self) -> None:
         self._finish_planner()

@@ -12,8 +12,12 @@ from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.common.tree_planning import (
     DEFAULT_PLANNER,
+    PLAN_ACCUMULATED,
+    PLAN_CELL_COUNTS,
     PLAN_EQ13,
     PLAN_EQ13_RELATIVE,
+    PLAN_LOG1P,
+    PLAN_PREDICTED,
     TABLE_I_STATE_VARIANCE_IN_RANGES,
     TreeModelAlgorithm,
     tree_planning_step,
@@ -22,6 +26,13 @@ from sb3_ertsq.common.validation import check_choice, check_real
 
 # delta_q_scale=: |ΔQ| as eq. 13 writes it, or relative to the state's largest (scale-free)
 DELTA_Q_SCALES = ("absolute", "relative")
+# The readings of eq. 13 (docs/paper-notes.md, docs/study.md). delta_q=: what ΔQ(s, a) is: |δ| of the pair's latest
+# update, real or simulated; |δ| of its real updates summed since it was last planned; |δ| that the tree model's
+# prediction for (i_t, a) would give now. planning_counts=: C counted per leaf of the tree or per cell of discrete(·).
+# exploration_log=: log C (no bonus while C <= 1) or log(1 + C).
+DELTA_Q_READINGS = ("latest", "accumulated", "predicted")
+PLANNING_COUNTS = ("leaf", "cell")
+EXPLORATION_LOGS = ("log", "log1p")
 
 
 class ERTSQ(TreeModelAlgorithm):
@@ -30,7 +41,8 @@ class ERTSQ(TreeModelAlgorithm):
     Q-learning on discrete(i_t) (eq. 3); a tree model over the continuous states learns the mean state variation and
     reward per leaf and action (section 3.2, Algorithm 3); after each real step, T planning updates start from states
     drawn from I_R, pick the action with the action-selection function of eq. 13, predict i_{t+1} = i_t + μ (eq. 17)
-    and apply eq. 3 to the simulated experience. ΔQ of eq. 13 is the magnitude of the pair's latest TD error.
+    and apply eq. 3 to the simulated experience. ΔQ of eq. 13 is the magnitude of the pair's latest TD error, the
+    default of the readings ``delta_q``, ``planning_counts`` and ``exploration_log`` select (docs/study.md).
     The defaults are the library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings
     per env (Tables I and III) are ``paper_hyperparams("ertsq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
     ``scripts/hyperparams/ertsq.yml``.
@@ -58,6 +70,13 @@ class ERTSQ(TreeModelAlgorithm):
     :param unvisited_count: ν of eq. 13, standing in for a zero planning count C_Node(i,a), in [0, 1)
     :param delta_q_scale: ``"absolute"``: |ΔQ| in reward units, as eq. 13 writes it; ``"relative"``: |ΔQ(s, a)| over
         max_b |ΔQ(s, b)|, so that λ means the same whatever the env's reward scale (our extension; docs/paper-notes.md)
+    :param delta_q: what ΔQ(s, a) of eq. 13 is: ``"latest"``, |δ| of the pair's latest update, real or simulated;
+        ``"accumulated"``, |δ| of its real updates summed since it was last planned (planning it resets the sum);
+        ``"predicted"``, |δ| of the update the tree model's prediction for (i_t, a) would make now
+    :param planning_counts: where C_Node(i) and C_Node(i,a) of eq. 13 are counted: ``"leaf"``, the leaf holding
+        i_t; ``"cell"``, the cell discrete(i_t) (one more (S, 1 + A) table)
+    :param exploration_log: the bonus's logarithm: ``"log"``, log C as eq. 13 writes it (no bonus while C <= 1);
+        ``"log1p"``, log(1 + C) (a bonus from the first planning update on)
     :param split_rule: ``"aom"`` (eq. 7), ``"mor"`` (eq. 19) or ``"uss"`` (eq. 20)
     :param model_memory: the most samples the tree keeps (a FIFO ring; leaf statistics cover the stored ones)
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
@@ -98,6 +117,9 @@ class ERTSQ(TreeModelAlgorithm):
         exploration_weight: float = 0.3,
         unvisited_count: float = 0.5,
         delta_q_scale: str = "absolute",
+        delta_q: str = "latest",
+        planning_counts: str = "leaf",
+        exploration_log: str = "log",
         split_rule: str = "aom",
         model_memory: int = 50_000,
         state_memory: int = 100_000,
@@ -120,6 +142,9 @@ class ERTSQ(TreeModelAlgorithm):
         self.exploration_weight = check_real("exploration_weight", exploration_weight, 0.0, 1.0)
         self.unvisited_count = check_real("unvisited_count", unvisited_count, 0.0, 1.0, high_open=True)
         self.delta_q_scale = check_choice("delta_q_scale", delta_q_scale, DELTA_Q_SCALES)
+        self.delta_q = check_choice("delta_q", delta_q, DELTA_Q_READINGS)
+        self.planning_counts = check_choice("planning_counts", planning_counts, PLANNING_COUNTS)
+        self.exploration_log = check_choice("exploration_log", exploration_log, EXPLORATION_LOGS)
         super().__init__(
             policy,
             env,
@@ -155,9 +180,22 @@ class ERTSQ(TreeModelAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
+    @property
+    def _counts_per_cell(self) -> bool:
+        return self.planning_counts == "cell"
+
+    @property
+    def planning_rule(self) -> int:
+        """The kernels' ``rule``: eq. 13 with the bits of this model's reading (sb3_ertsq.common.tree_planning)."""
+        rule = PLAN_EQ13 if self.delta_q_scale == "absolute" else PLAN_EQ13_RELATIVE
+        rule |= {"latest": 0, "accumulated": PLAN_ACCUMULATED, "predicted": PLAN_PREDICTED}[self.delta_q]
+        rule |= PLAN_CELL_COUNTS if self.planning_counts == "cell" else 0
+        rule |= PLAN_LOG1P if self.exploration_log == "log1p" else 0
+        return rule
+
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
         return tree_planning_step, (
-            PLAN_EQ13 if self.delta_q_scale == "absolute" else PLAN_EQ13_RELATIVE,
+            self.planning_rule,
             self.planning_steps,
             self.beta,
             self.gamma,
