@@ -24,6 +24,7 @@ from sb3_ertsq.dyna_q import DynaQ
 from sb3_ertsq.envs import register_envs
 from sb3_ertsq.er_q_learning import ERQLearning
 from sb3_ertsq.erts_q import ERTSQ
+from sb3_ertsq.prioritized_erts_q import PrioritizedERTSQ
 from sb3_ertsq.q_learning import QLearning
 from sb3_ertsq.tree_dyna_q import TreeDynaQ
 from sb3_ertsq.version import __version__
@@ -52,6 +53,7 @@ __all__ = [
     "HParamCallback",
     "LearnerStatsCallback",
     "NonFiniteValueError",
+    "PrioritizedERTSQ",
     "QLearning",
     "TreeDynaQ",
     "TreePartitionImageCallback",

@@ -285,6 +285,35 @@ MUTANTS = (
         "        log_count = math.log(leaf_count) if leaf_count > 1 else 0.0",
         "exploration_log='log1p' uses log C",
     ),
+    # prioritized sweeping (PrioritizedERTSQ, docs/prioritized-sweeping.md)
+    Mutant(
+        "sweep-never",
+        "sb3_ertsq/common/prioritized_planning.py",
+        "        if a.queue_meta[SIZE] > 0:",
+        "        if False:",
+        "PrioritizedERTSQ never plans from its queue (always eq. 13)",
+    ),
+    Mutant(
+        "predecessors-unchecked",
+        "sb3_ertsq/common/prioritized_planning.py",
+        "        if not known or s_next != s:",
+        "        if not known:",
+        "predecessors are queued even where the tree predicts another cell",
+    ),
+    Mutant(
+        "predecessors-never-filed",
+        "sb3_ertsq/common/prioritized_planning.py",
+        "        file_predecessor(a, a.next_cell[k], key)",
+        "        pass",
+        "real transitions are never filed as predecessors",
+    ),
+    Mutant(
+        "heap-min-first",
+        "sb3_ertsq/common/priority_queue.py",
+        "        if priorities[parent] >= priorities[i]:",
+        "        if priorities[parent] <= priorities[i]:",
+        "the priority queue sifts the wrong way (not a max-heap)",
+    ),
 )
 
 

@@ -87,6 +87,8 @@ METHODS = (
     Method("DynaQ", "Dyna-Q", "dynaq", {}, {"MountainCarEnv-v0": 43, MAZE: 54}),
     Method("TreeDynaQ", "tree-based Dyna-Q", "treedynaq", {}, {"MountainCarEnv-v0": 19, MAZE: 40}),
     Method("ERTSQ", "ERTS-Q", "ertsq", {"split_rule": "aom"}, {"MountainCarEnv-v0": 16, MAZE: 25}),
+    # the paper's future work (section 5), not in its tables: docs/prioritized-sweeping.md
+    Method("PrioritizedERTSQ", "prioritized sweeping on the tree (ours)", "prioritizedertsq", {}, {}),
 )
 # Tables II and IV: average leaves at the end of the rounds, episodes until the average falls to 700 / 1000 steps.
 SPLIT_RULES = (
@@ -267,6 +269,12 @@ def threshold_cell(lengths: np.ndarray, threshold: float) -> tuple[str, float, f
     return f"**{show(point)}** [{show(low)}, {show(high)}]", point, low, high
 
 
+def paper_text(method: Method, env_id: str) -> str:
+    """The paper's episodes for a method, or '–' for a method the paper does not have."""
+    paper = method.paper_episodes.get(env_id)
+    return "–" if paper is None else f"{paper:g}"
+
+
 def inside(paper: float, low: float, high: float, n_episodes: int) -> str:
     if paper > n_episodes:
         return "–"
@@ -285,11 +293,12 @@ def methods_table(raw: dict[str, Any]) -> str:
         for env_id in envs:
             lengths = lengths_of(raw, env_id, method)
             if lengths is None:
-                cells += ["not run", f"{method.paper_episodes[env_id]:g}", "–"]
+                cells += ["not run", paper_text(method, env_id), "–"]
                 continue
             text, _, low, high = threshold_cell(lengths, PAPER_PROTOCOL[env_id].threshold)
-            paper = method.paper_episodes[env_id]
-            cells += [text, f"{paper:g}", inside(paper, low, high, lengths.shape[1])]
+            paper = method.paper_episodes.get(env_id)
+            found = "–" if paper is None else inside(paper, low, high, lengths.shape[1])
+            cells += [text, paper_text(method, env_id), found]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -364,7 +373,7 @@ def plot_methods(raw: dict[str, Any], env_id: str, path: Path) -> None:
         mean, half = curves[method.label]
         _, point, _, _ = threshold_cell(lengths, threshold)
         ours = f"> {lengths.shape[1]}" if point > lengths.shape[1] else f"{point:.0f}"
-        label = f"{method.paper_name}: {ours} (paper {method.paper_episodes[env_id]:g})"
+        label = f"{method.paper_name}: {ours} (paper {paper_text(method, env_id)})"
         episodes = np.arange(1, mean.size + 1)
         for ax in (full, zoom):
             line = ax.plot(episodes, mean, lw=1.3, label=label)[0]

@@ -7,7 +7,7 @@ import pytest
 import sb3_ertsq
 
 # Every algorithm, by name: a class that goes missing fails the tests instead of dropping out of them.
-ALGORITHM_NAMES = ["QLearning", "ERQLearning", "DynaQ", "TreeDynaQ", "ERTSQ"]
+ALGORITHM_NAMES = ["QLearning", "ERQLearning", "DynaQ", "TreeDynaQ", "ERTSQ", "PrioritizedERTSQ"]
 
 
 @pytest.fixture(params=ALGORITHM_NAMES)

@@ -41,6 +41,7 @@ METHODS = (
     ("ERTSQ-aom", "ERTSQ", "ertsq", {"split_rule": "aom"}),
     ("ERTSQ-mor", "ERTSQ", "ertsq", {"split_rule": "mor"}),
     ("ERTSQ-uss", "ERTSQ", "ertsq", {"split_rule": "uss"}),
+    ("PrioritizedERTSQ", "PrioritizedERTSQ", "prioritizedertsq", {}),
 )
 ENVS = ("MountainCarEnv-v0", "MazeEnv-v0")
 N_ENVS = (1, 4)

@@ -29,7 +29,7 @@ from typing import Any
 
 from sb3_ertsq.common.numba_cache import install
 from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.tree_planning import PLANNER_MODES, TreeModelAlgorithm
+from sb3_ertsq.common.tree_planning import TreeModelAlgorithm
 
 # the built-in envs (their kernels are the same for both; both are run so that either id is warm)
 BUILT_IN_ENVS = ("MountainCarEnv-v0", "MazeEnv-v0")
@@ -64,7 +64,7 @@ def _uses(algorithms: Sequence[str], gym_env: bool) -> list[tuple[type[TabularAl
         uses += [(cls, env_id, {}) for env_id in BUILT_IN_ENVS]
         if issubclass(cls, TreeModelAlgorithm):
             # the planner process loads (here: compiles) its own kernels
-            uses += [(cls, BUILT_IN_ENVS[0], {"planner": planner}) for planner in PLANNER_MODES[1:]]
+            uses += [(cls, BUILT_IN_ENVS[0], {"planner": planner}) for planner in cls.planner_modes if planner != "inline"]
     if gym_env:
         uses.append((ALGORITHMS["qlearning"], GYM_ENV, {}))
     return uses

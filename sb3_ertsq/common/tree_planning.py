@@ -115,8 +115,9 @@ define_kernel_arrays(
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def learn_transition(a: Any, state: np.ndarray, action: int, next_state: np.ndarray, reward: float, terminated: bool) -> None:
-    """Algorithm 2, steps 4 and 7, for one transition: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree."""
+def learn_transition(a: Any, state: np.ndarray, action: int, next_state: np.ndarray, reward: float, terminated: bool) -> int:
+    """Algorithm 2, steps 4 and 7, for one transition: i_t into I_R, (i_t, a_t, i_{t+1}, r_{t+1}) into the tree.
+    Returns i_t's row in I_R (-1 when I_R, full, did not keep it)."""
     n_seen = a.recorded_states_meta[N_SEEN]
     row = state_memory_record(a.recorded_states_rows, a.recorded_states_table, a.recorded_states_meta, state, a.rng)
     if row >= 0 and a.recorded_states_meta[N_SEEN] != n_seen:
@@ -136,6 +137,7 @@ def learn_transition(a: Any, state: np.ndarray, action: int, next_state: np.ndar
     leaf = tree_add_sample(*tree, state, action, next_state, reward, terminated)
     if tree_split_key(a.tree_leaf_stats, a.tree_params, leaf, action) >= 0:
         tree_try_split(*tree, leaf, action)
+    return row
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -347,6 +349,8 @@ class TreeModelAlgorithm(TabularAlgorithm):
     """
 
     kernel_arrays = TreePlanningArrays
+    # where this class can plan (PrioritizedERTSQ: inline only)
+    planner_modes: tuple[str, ...] = PLANNER_MODES
 
     def __init__(
         self,

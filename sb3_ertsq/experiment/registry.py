@@ -8,6 +8,7 @@ from sb3_ertsq.common.tabular import TabularAlgorithm
 from sb3_ertsq.dyna_q import DynaQ
 from sb3_ertsq.er_q_learning import ERQLearning
 from sb3_ertsq.erts_q import ERTSQ
+from sb3_ertsq.prioritized_erts_q import PrioritizedERTSQ
 from sb3_ertsq.q_learning import QLearning
 from sb3_ertsq.tree_dyna_q import TreeDynaQ
 
@@ -18,6 +19,7 @@ ALGORITHMS: dict[str, type[TabularAlgorithm]] = {
     "dynaq": DynaQ,
     "treedynaq": TreeDynaQ,
     "ertsq": ERTSQ,
+    "prioritizedertsq": PrioritizedERTSQ,
 }
 
 

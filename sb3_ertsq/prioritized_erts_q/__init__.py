@@ -1,0 +1,3 @@
+from sb3_ertsq.prioritized_erts_q.prioritized_erts_q import PrioritizedERTSQ
+
+__all__ = ["PrioritizedERTSQ"]
