@@ -173,6 +173,7 @@ def test_sampled_names_are_what_each_sampler_searches():
 def test_every_sampler_gives_arguments_the_constructor_takes():
     from sb3_ertsq.experiment import ALGORITHMS
 
+    assert set(SAMPLE_PARAMS) == set(ALGORITHMS)  # every --algo can be swept
     for algo, sample in SAMPLE_PARAMS.items():
         for seed in range(3):
             trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=seed)).ask()

@@ -13,7 +13,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.context import BaseContext
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numba as nb
 import numpy as np
@@ -348,7 +348,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
 
-    kernel_arrays = TreePlanningArrays
+    kernel_arrays: ClassVar[type] = TreePlanningArrays
     # where this class can plan (PrioritizedERTSQ: inline only)
     planner_modes: tuple[str, ...] = PLANNER_MODES
 

@@ -96,12 +96,22 @@ def sample_ertsq_params(trial: Any) -> dict[str, Any]:
     }
 
 
+def sample_prioritizedertsq_params(trial: Any) -> dict[str, Any]:
+    # θ log-uniform over [1e-6, 1]: from Sutton & Barto's "small" to a whole reward unit
+    return {
+        **sample_ertsq_params(trial),
+        "priority_threshold": trial.suggest_float("priority_threshold", 1e-6, 1.0, log=True),
+        "predecessors_per_cell": trial.suggest_categorical("predecessors_per_cell", [2, 4, 8, 16]),
+    }
+
+
 SAMPLE_PARAMS: dict[str, Callable[[Any], dict[str, Any]]] = {
     "qlearning": sample_qlearning_params,
     "erqlearning": sample_erqlearning_params,
     "dynaq": sample_dynaq_params,
     "treedynaq": sample_treedynaq_params,
     "ertsq": sample_ertsq_params,
+    "prioritizedertsq": sample_prioritizedertsq_params,
 }
 
 
