@@ -6,7 +6,8 @@ round-robin (the order rotated each round), and the report gives medians, min-ma
 - ``learn()`` of every tabular algorithm on ``MountainCarEnv-v0`` and ``MazeEnv-v0`` (the env id: the native
   VecEnv), the paper's settings from ``scripts/hyperparams/*.yml``, with a real SB3 callback list on every step;
   ``QLearning`` also through a ``gym.make`` env (the ``DummyVecEnv`` path); ``ERQLearning`` and ``DynaQ`` at
-  N = 5 and N = 15; ``TreeDynaQ`` and ``ERTSQ`` from a fresh model (their speed depends on the tree's size);
+  N = 5 and N = 15; ``TreeDynaQ``, ``ERTSQ`` and ``PrioritizedERTSQ`` from a fresh model (their speed depends on the
+  tree's size);
 - raw env stepping: the native VecEnv's ``step_transitions`` loop, its public ``step()``, ``gym.make(id).step()``;
 - SB3's ``DQN.learn()`` with rl-zoo3's ``MountainCar-v0`` hyperparameters, torch on 1 thread;
 - a plain Python/numpy tabular Q-learning loop over ``gym.make("MountainCarEnv-v0")`` (the speed a direct
@@ -378,7 +379,7 @@ def make_cases(scale: float, workdir: Path) -> list[Case]:
                 cases.append(
                     learn_case(algo, env_id, n(200_000), workdir, key=key, label=label, planning_steps=planning_steps)
                 )
-    for algo in ("TreeDynaQ", "ERTSQ"):
+    for algo in ("TreeDynaQ", "ERTSQ", "PrioritizedERTSQ"):
         for env_id in ENVS:
             t = paper_hyperparams(algo.lower(), env_id)["planning_steps"]
             note = "fresh model, YAML settings; leaves at the end"
@@ -409,6 +410,8 @@ TARGETS = (
     Target("ERQLearning-N5", MOUNTAIN_CAR, 200_000),
     Target("DynaQ-N5", MOUNTAIN_CAR, 200_000),
     Target("ERTSQ", MAZE, 150_000),
+    Target("PrioritizedERTSQ", MAZE, 100_000),
+    Target("PrioritizedERTSQ", MOUNTAIN_CAR, 100_000),
 )
 
 # (what, numerator (key, env), denominator (key, env))
@@ -422,6 +425,8 @@ RATIOS: tuple[tuple[str, tuple[str, str], tuple[str, str]], ...] = (
     ("QLearning.learn() / `step_transitions()`", ("QLearning", MOUNTAIN_CAR), ("step_transitions", MOUNTAIN_CAR)),
     ("DynaQ N=5 / QLearning", ("DynaQ-N5", MOUNTAIN_CAR), ("QLearning", MOUNTAIN_CAR)),
     ("ERTSQ T=15 / QLearning", ("ERTSQ", MAZE), ("QLearning", MAZE)),
+    ("PrioritizedERTSQ / ERTSQ", ("PrioritizedERTSQ", MAZE), ("ERTSQ", MAZE)),
+    ("PrioritizedERTSQ / ERTSQ", ("PrioritizedERTSQ", MOUNTAIN_CAR), ("ERTSQ", MOUNTAIN_CAR)),
 )
 
 

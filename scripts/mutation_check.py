@@ -13,6 +13,7 @@ minute per mutant on 2 cores.
     python scripts/mutation_check.py --only eq3-no-beta tree-no-q-update
     python scripts/mutation_check.py --list
     python scripts/mutation_check.py --output docs/mutation-check.md
+    python scripts/mutation_check.py --only sweep-never --tests tests/test_prioritized_sweeping.py   # kills only
 """
 
 from __future__ import annotations
@@ -335,11 +336,13 @@ def copy_repository(target: Path) -> Path:
     return target
 
 
-def run_tests(copy: Path, cache: Path, workers: int) -> tuple[bool, str]:
-    """Run the fast tests against the package in ``copy``; (passed, the first failing test or the summary line)."""
+def run_tests(copy: Path, cache: Path, workers: int, tests: list[str] | None = None) -> tuple[bool, str]:
+    """Run the fast tests (or the files ``tests`` of them) against the package in ``copy``; (passed, the first failing
+    test or the summary line)."""
     env = {**os.environ, "PYTHONPATH": str(copy), "SB3_ERTSQ_CACHE_DIR": str(cache)}
+    targets = [str(ROOT / test) for test in tests] if tests else [str(ROOT / "tests")]
     command = [
-        sys.executable, "-m", "pytest", str(ROOT / "tests"), "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow",
+        sys.executable, "-m", "pytest", *targets, "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow",
         "--ignore", str(ROOT / "tests" / "test_golden_hashes.py"), "-o", "addopts=", "-n", str(workers),
         # a mutant that makes a test run far longer than it does (a split search on every step) is caught too
         f"--timeout={TEST_TIMEOUT_SECONDS}", "--timeout-method=thread",
@@ -357,7 +360,9 @@ def run_tests(copy: Path, cache: Path, workers: int) -> tuple[bool, str]:
     return result.returncode == 0, evidence
 
 
-def check(mutants: list[Mutant], workers: int, log: bool = True) -> list[tuple[Mutant, bool, str, float]]:
+def check(
+    mutants: list[Mutant], workers: int, log: bool = True, tests: list[str] | None = None
+) -> list[tuple[Mutant, bool, str, float]]:
     """Run the fast tests against each mutant; (mutant, killed, evidence, seconds) per mutant."""
     results = []
     with tempfile.TemporaryDirectory(prefix="sb3_ertsq-mutants-") as scratch:
@@ -365,7 +370,7 @@ def check(mutants: list[Mutant], workers: int, log: bool = True) -> list[tuple[M
             start = time.perf_counter()
             copy = copy_repository(Path(scratch) / mutant.key)
             apply(mutant, copy)
-            passed, evidence = run_tests(copy, Path(scratch) / "cache", workers)
+            passed, evidence = run_tests(copy, Path(scratch) / "cache", workers, tests)
             seconds = time.perf_counter() - start
             results.append((mutant, not passed, evidence, seconds))
             shutil.rmtree(copy, ignore_errors=True)
@@ -399,6 +404,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="list the mutants and exit")
     parser.add_argument("--workers", type=int, default=2, help="pytest-xdist workers per test run")
     parser.add_argument("--output", type=Path, help="also write the report (Markdown) here")
+    parser.add_argument(
+        "--tests",
+        nargs="+",
+        metavar="FILE",
+        help="run only these test files (relative to the repository): a mutant they kill fails the whole suite too, "
+        "so kills are as good as the full run's; one that survives them needs the full run",
+    )
     args = parser.parse_args(argv)
     chosen = list(MUTANTS)
     if args.only:
@@ -411,11 +423,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{mutant.key:28s} {mutant.path}: {mutant.what}")
         return 0
     # the unmutated copy must pass, or a failure would say nothing about the mutants
-    baseline = check([Mutant("unmutated", "sb3_ertsq/version.py", "__version__", "__version__", "none")], args.workers)
+    baseline = check(
+        [Mutant("unmutated", "sb3_ertsq/version.py", "__version__", "__version__", "none")], args.workers, tests=args.tests
+    )
     if baseline[0][1]:
         print(f"the unmutated package fails the fast tests: {baseline[0][2]}", file=sys.stderr)
         return 2
-    results = check(chosen, args.workers)
+    results = check(chosen, args.workers, tests=args.tests)
     text = report(results, " ".join(["python scripts/mutation_check.py", *(argv if argv is not None else sys.argv[1:])]))
     print(text)
     if args.output:
