@@ -318,6 +318,8 @@ def test_simulated_update_is_eq17_then_eq3() -> None:
         "grid_bins": grid.bins,
         "mu": np.zeros(grid.n_dims),
         "next_point": np.zeros(grid.n_dims),
+        "predicted_delta_q": np.zeros(tree.n_actions),
+        "cell_plan_counts": np.zeros((1, 1 + tree.n_actions), dtype=np.int64),
         **{name: np.zeros(1) for name in ("state", "cell", "actions", "next_state", "next_cell")},
         **{name: np.zeros(1) for name in ("reset_state", "reset_cell", "rewards", "terminated")},
     }

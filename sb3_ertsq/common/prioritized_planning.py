@@ -37,6 +37,7 @@ from sb3_ertsq.common.state_memory import SIZE as STORED_STATES
 from sb3_ertsq.common.state_memory import StateMemory
 from sb3_ertsq.common.tree_model import TreeModel
 from sb3_ertsq.common.tree_planning import (
+    PLAN_ACCUMULATED,
     TRANSIENT_FIELDS,
     learn_transition,
     planning_update,
@@ -156,8 +157,9 @@ def prioritized_step(
     fault = step_fault(a, learning_rate, gamma)
     if fault:
         return fault
-    # Algorithm 2, step 6: eq. 3 on the real transitions; |δ| of each is kept in delta_q (its priority)
-    real_updates_tracking(a, learning_rate, gamma, False)
+    # Algorithm 2, step 6: eq. 3 on the real transitions; |δ| of each is kept in delta_q (its priority; with
+    # delta_q="accumulated", the error the pair gathered since it was last planned)
+    real_updates_tracking(a, learning_rate, gamma, (rule & PLAN_ACCUMULATED) != 0)
     n_actions = a.q.shape[1]
     for k in range(a.state.shape[0]):
         # steps 4 and 7, then the pair is filed as a predecessor of the cell it led into, and queued
