@@ -39,7 +39,7 @@ def test_quick_run_writes_every_case(tmp_path: Path) -> None:
     for heading in ("### Machine", "### Ratios", "### Targets", "### How measured", "Quick smoke run"):
         assert heading in text
     assert "QLearning / DQN" in text
-    assert text.count("**PASS**") + text.count("**MISS**") == 4
+    assert text.count("**PASS**") + text.count("**MISS**") == 6  # one verdict per target of bench_speed.TARGETS
 
 
 def test_quick_does_not_overwrite_the_report(tmp_path: Path) -> None:

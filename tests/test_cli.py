@@ -114,10 +114,13 @@ def test_bad_values_and_names_are_usage_errors(tmp_path, capsys):
 
 def test_env_missing_from_yaml_uses_library_defaults(tmp_path, capsys):
     """A gymnasium env that the YAML lacks trains with the library defaults, with a notice, here in 2 copies."""
+    hyperparams = tmp_path / "qlearning.yml"
+    hyperparams.write_text("MazeEnv-v0:\n  gamma: 0.85\n")
     model = train(
         TrainArgs(
             algo="qlearning",
             env="MountainCar-v0",
+            hyperparams=str(hyperparams),
             total_timesteps=1000,
             n_envs=2,
             progress_bar=False,

@@ -129,7 +129,7 @@ def test_a_pickle_in_any_array_member_is_refused_unrun(tmp_path: Path) -> None:
     payload = io.BytesIO()
     np.save(payload, np.array([Marker(marker)], dtype=object), allow_pickle=True)
     arrays = [name for name in members(raw) if name.endswith(".npy")]
-    assert len(arrays) == 14
+    assert len(arrays) == 15
     for member in arrays:
         with pytest.raises(DamagedModelFileError, match="not a plain array"):
             ERTSQ.load(io.BytesIO(rewrite(raw, {member: payload.getvalue()})))

@@ -27,7 +27,7 @@ def test_quick_run_writes_every_row(tmp_path: Path) -> None:
     assert raw["quick"] and raw["rounds"] == 2
     for env_id in ("MountainCarEnv-v0", "MazeEnv-v0"):
         runs = [run for run in raw["runs"].values() if run["env"] == env_id]
-        assert len(runs) == 8  # six methods, plus ERTS-Q with MOR and USS (AOM is ERTS-Q's own run)
+        assert len(runs) == 9  # seven methods (PrioritizedERTSQ too), plus ERTS-Q with MOR and USS (AOM is ERTS-Q's own run)
         for run in runs:
             assert len(run["lengths"]) == 2 and all(len(lengths) == raw["episodes"][env_id] for lengths in run["lengths"])
     assert sorted(raw["partitions"]) == ["aom", "mor", "uss"]
