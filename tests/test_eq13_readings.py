@@ -8,43 +8,24 @@ import math
 
 import numpy as np
 import pytest
+from planning_arrays import kernel_arrays_of
 
 from sb3_ertsq import ERTSQ
 from sb3_ertsq.common.action_selection import select_action
 from sb3_ertsq.common.discretizer import cell_of
-from sb3_ertsq.common.kernel_arrays import make_kernel_arrays
 from sb3_ertsq.common.kernels import STAT_PLANNING_UPDATES, q_target
 from sb3_ertsq.common.rng import seed_state
 from sb3_ertsq.common.state_memory import state_memory_draw
 from sb3_ertsq.common.tree_layout import PLAN_COUNT, PLAN_COUNT_A
-from sb3_ertsq.common.tree_planning import TreePlanningArrays, planning_update
+from sb3_ertsq.common.tree_planning import planning_update
 
 ENV = "MountainCarEnv-v0"
 
 
 def learnt(**kwargs):
-    """An ERTSQ that has learnt 3,000 steps (a split tree, a full I_R), and its kernel arrays."""
+    """A model that has learnt 3,000 steps (a split tree, a full I_R), its kernel arrays and their StructRef."""
     model = ERTSQ(ENV, seed=0, **kwargs).learn(3_000)
-    d = model.grid.n_dims
-    step = {
-        "state": np.zeros((1, d)),
-        "cell": np.zeros(1, dtype=np.int64),
-        "actions": np.zeros(1, dtype=np.int64),
-        "next_state": np.zeros((1, d)),
-        "next_cell": np.zeros(1, dtype=np.int64),
-        "reset_state": np.zeros((1, d)),
-        "reset_cell": np.zeros(1, dtype=np.int64),
-        "rewards": np.zeros(1),
-        "terminated": np.zeros(1, dtype=np.bool_),
-    }
-    arrays = {
-        **model.learner_state.views(),
-        "q": model.policy.q_table,
-        "rng": model.learner_state.view("rng_state"),
-        **step,
-        **model._transient_kernel_arrays(),
-    }
-    return model, arrays, make_kernel_arrays(TreePlanningArrays, arrays)
+    return (model, *kernel_arrays_of(model))
 
 
 def plan_once(model, struct, lam, nu=0.5):

@@ -11,13 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from model_files import rewrite, saved
+from planning_arrays import kernel_arrays_of
 
 from sb3_ertsq import ERTSQ, DamagedModelFileError, PrioritizedERTSQ
 from sb3_ertsq.common.discretizer import cell_of
-from sb3_ertsq.common.kernel_arrays import make_kernel_arrays
 from sb3_ertsq.common.kernels import q_target
 from sb3_ertsq.common.prioritized_planning import (
-    PrioritizedPlanningArrays,
     file_predecessor,
     prioritized_step,
     sweep_update,
@@ -82,27 +81,9 @@ def test_real_steps_queue_their_pairs_and_planning_draws_from_the_queue():
 
 
 def learnt(**kwargs):
+    """A model that has learnt 3,000 steps (a split tree, a full I_R), its kernel arrays and their StructRef."""
     model = PrioritizedERTSQ(ENV, seed=0, **kwargs).learn(3_000)
-    d = model.grid.n_dims
-    step = {
-        "state": np.zeros((1, d)),
-        "cell": np.zeros(1, dtype=np.int64),
-        "actions": np.zeros(1, dtype=np.int64),
-        "next_state": np.zeros((1, d)),
-        "next_cell": np.zeros(1, dtype=np.int64),
-        "reset_state": np.zeros((1, d)),
-        "reset_cell": np.zeros(1, dtype=np.int64),
-        "rewards": np.zeros(1),
-        "terminated": np.zeros(1, dtype=np.bool_),
-    }
-    arrays = {
-        **model.learner_state.views(),
-        "q": model.policy.q_table,
-        "rng": model.learner_state.view("rng_state"),
-        **step,
-        **model._transient_kernel_arrays(),
-    }
-    return model, arrays, make_kernel_arrays(PrioritizedPlanningArrays, arrays)
+    return (model, *kernel_arrays_of(model))
 
 
 def test_a_sweep_pops_the_largest_pair_and_queues_only_confirmed_predecessors():
