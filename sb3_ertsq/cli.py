@@ -161,7 +161,62 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
     )
     compile_kernels.set_defaults(command_parser=compile_kernels)
     add_sweep_arguments(commands.add_parser("sweep", help="tune hyperparameters with Optuna", description=SWEEP_DESCRIPTION))
+    add_enjoy_arguments(
+        commands.add_parser("enjoy", help="watch a trained agent, or record it", description=ENJOY_DESCRIPTION)
+    )
     return parser
+
+
+ENJOY_DESCRIPTION = (
+    "Load a trained model and run it: print each episode's return and length, render it where a display exists, "
+    "and with --record write an animated GIF (rl-zoo3's enjoy)."
+)
+
+
+def add_enjoy_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``enjoy`` flags (rl-zoo3's names where it has them)."""
+    parser.add_argument("--algo", required=True, choices=list(ALGORITHMS))
+    parser.add_argument("--env", required=True, help="a registered env id")
+    parser.add_argument("-f", "--folder", required=True, help="the model: a .zip, its save path, or a folder holding it")
+    parser.add_argument("-n", "--n-timesteps", type=int, default=1000, help="env steps to run")
+    parser.add_argument("--stochastic", action="store_true", help="ε-greedy actions (default: greedy)")
+    parser.add_argument(
+        "--deterministic", action="store_true", help="greedy actions (the default for these off-policy algorithms)"
+    )
+    parser.add_argument("--no-render", action="store_true", help="do not render")
+    parser.add_argument("--seed", type=int, default=0, help="the seed of the env's first reset")
+    parser.add_argument("--record", default=None, metavar="OUT.gif", help="write the frames as an animated GIF")
+    parser.add_argument("--show-tree", action="store_true", help="maze: draw the model's tree leaves under the path")
+    parser.add_argument("--frame-skip", type=int, default=1, help="record every k-th frame (smaller GIFs)")
+    parser.set_defaults(command_parser=parser)
+
+
+def _run_enjoy(namespace: argparse.Namespace) -> int:
+    from sb3_ertsq.experiment.enjoy import EnjoySettings, enjoy
+
+    if namespace.stochastic and namespace.deterministic:
+        namespace.command_parser.error("--stochastic and --deterministic exclude each other")
+    try:
+        check_env_id(namespace.env)
+        enjoy(
+            EnjoySettings(
+                algo=namespace.algo,
+                env=namespace.env,
+                folder=namespace.folder,
+                n_timesteps=namespace.n_timesteps,
+                deterministic=not namespace.stochastic,
+                render=not namespace.no_render,
+                seed=namespace.seed,
+                record=namespace.record,
+                show_tree=namespace.show_tree,
+                frame_skip=namespace.frame_skip,
+            )
+        )
+    except (CLIError, ExperimentError) as error:
+        namespace.command_parser.error(str(error))
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    return 0
 
 
 SWEEP_DESCRIPTION = (
@@ -644,6 +699,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
         return _run_compile(namespace)
     if namespace.command == "sweep":
         return _run_sweep(namespace)
+    if namespace.command == "enjoy":
+        return _run_enjoy(namespace)
     return _run_train(namespace.command_parser, namespace, shlex.join([prog, *argv]))
 
 

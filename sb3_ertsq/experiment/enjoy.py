@@ -1,0 +1,171 @@
+"""``sb3-ertsq enjoy``: watch a trained agent (rl-zoo3's ``enjoy``), and record it as a GIF.
+
+The model is found from ``-f`` (a ``.zip``, a save path without it, or a folder holding one), loaded with its
+algorithm's ``load``, and run for ``--n-timesteps`` steps in a fresh ``gym.make(env)``; each finished episode's return
+and length are printed. Actions are greedy unless ``--stochastic`` (ε-greedy), as rl-zoo3 does for off-policy
+algorithms. The env renders ``"human"`` where it can and a display exists, else ``"rgb_array"``; ``--record
+out.gif`` writes the frames as an animated GIF (Pillow, which matplotlib already needs). On the maze the frames also
+draw the path walked so far and, with ``--show-tree``, the leaves of the model's tree underneath.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
+
+MAZE = "MazeEnv-v0"
+TRAIL_COLOR = (230, 120, 20)
+LEAF_COLOR = (110, 110, 110)
+
+
+@dataclass
+class EnjoySettings:
+    """One ``enjoy`` run (rl-zoo3's flag names where it has them)."""
+
+    algo: str
+    env: str
+    folder: str
+    n_timesteps: int = 1000
+    deterministic: bool = True
+    render: bool = True
+    seed: int = 0
+    record: str | None = None
+    show_tree: bool = False
+    frame_skip: int = 1  # keep every k-th frame in the recording
+
+
+@dataclass
+class Episode:
+    """One finished episode."""
+
+    reward: float
+    length: int
+
+
+def find_model(folder: str, env_id: str) -> Path:
+    """The model file ``-f`` names: itself (``.zip``), ``<f>.zip``, or in a folder ``<env>.zip``, ``best_model.zip``
+    or its only ``.zip`` (checkpoints aside)."""
+    path = Path(folder)
+    if path.suffix == ".zip" and path.is_file():
+        return path
+    if path.with_name(path.name + ".zip").is_file():
+        return path.with_name(path.name + ".zip")
+    if path.is_dir():
+        for name in (f"{env_id}.zip", "best_model.zip"):
+            if (path / name).is_file():
+                return path / name
+        found = sorted(p for p in path.glob("*.zip") if not p.name.endswith(".checkpoint.zip"))
+        if len(found) == 1:
+            return found[0]
+        if found:
+            raise ExperimentError(f"{folder} holds several models ({', '.join(p.name for p in found)}); pass one with -f")
+    raise ExperimentError(f"no model at {folder}: expected a .zip, <path>.zip, or a folder holding one")
+
+
+def render_mode_for(env_id: str, render: bool, record: bool) -> str | None:
+    """``"human"`` where the env has it and a display exists (and nothing is recorded), else ``"rgb_array"`` when
+    frames are needed or the env has no human mode, else None."""
+    if not (render or record):
+        return None
+    modes = _render_modes(env_id)
+    display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if render and not record and display and "human" in modes:
+        return "human"
+    return "rgb_array" if "rgb_array" in modes else None
+
+
+def _render_modes(env_id: str) -> list[str]:
+    env = gym.make(env_id)
+    try:
+        return list(env.metadata.get("render_modes", []))
+    finally:
+        env.close()
+
+
+def overlay(frame: np.ndarray, trail: list[np.ndarray], leaves: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The maze frame with the leaves' boxes (outlines) under the path walked so far (dots)."""
+    from sb3_ertsq.envs.maze import MAZE_MOVE, RENDER_SCALE, pixel
+    from sb3_ertsq.envs.rendering import fill_disc, fill_rect
+
+    image = frame.copy()
+    for low, high in leaves:
+        top, left = pixel(float(low[0]), float(high[1]))
+        bottom, right = pixel(float(high[0]), float(low[1]))
+        for r0, c0, r1, c1 in ((top, left, top + 1, right), (bottom - 1, left, bottom, right)):
+            fill_rect(image, r0, c0, r1, c1, LEAF_COLOR)
+        for r0, c0, r1, c1 in ((top, left, bottom, left + 1), (top, right - 1, bottom, right)):
+            fill_rect(image, r0, c0, r1, c1, LEAF_COLOR)
+    for point in trail:
+        fill_disc(image, *pixel(float(point[0]), float(point[1])), MAZE_MOVE / 4 * RENDER_SCALE, TRAIL_COLOR)
+    return image
+
+
+def write_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:
+    """``frames`` (RGB uint8) as an animated GIF that loops."""
+    from PIL import Image
+
+    if not frames:
+        raise ExperimentError("nothing to record: the env rendered no frames")
+    images = [Image.fromarray(np.ascontiguousarray(frame)) for frame in frames]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=max(1, round(1000 / fps)), loop=0)
+
+
+def enjoy(settings: EnjoySettings, log: Any = print) -> list[Episode]:
+    """Run the model of ``settings`` and return its finished episodes (printing each); record frames if asked."""
+    if settings.record is not None and Path(settings.record).suffix.lower() != ".gif":
+        raise ExperimentError(f"--record writes a GIF: give a path ending in .gif, got {settings.record!r}")
+    if settings.n_timesteps < 1 or settings.frame_skip < 1:
+        raise ExperimentError("--n-timesteps and --frame-skip must be >= 1")
+    cls = algorithm_class(settings.algo)
+    path = find_model(settings.folder, settings.env)
+    model = cls.load(path)
+    mode = render_mode_for(settings.env, settings.render, settings.record is not None)
+    if settings.render and mode != "human" and settings.record is None:
+        log(f"{settings.env}: no window to draw in (no display, or no 'human' mode); pass --record out.gif to see it")
+    env = gym.make(settings.env, render_mode=mode)
+    leaves: list[tuple[np.ndarray, np.ndarray]] = []
+    if settings.show_tree and settings.env == MAZE and hasattr(model, "tree_model"):
+        tree = model.tree_model
+        leaves = [tree.leaf_box(leaf) for leaf in tree.leaf_ids()]
+    frames: list[np.ndarray] = []
+    trail: list[np.ndarray] = []
+    episodes: list[Episode] = []
+    log(f"{type(model).__name__} from {path}, {'greedy' if settings.deterministic else 'ε-greedy'} actions")
+    try:
+        obs, _ = env.reset(seed=settings.seed)
+        reward_sum, length = 0.0, 0
+        for step in range(settings.n_timesteps):
+            if settings.record is not None and step % settings.frame_skip == 0:
+                frame = env.render()
+                if frame is not None:
+                    frames.append(overlay(frame, trail, leaves) if settings.env == MAZE else frame)
+            action, _ = model.predict(obs, deterministic=settings.deterministic)
+            obs, reward, terminated, truncated, _ = env.step(int(action))
+            trail.append(np.asarray(obs, dtype=np.float64).copy())
+            reward_sum += float(reward)
+            length += 1
+            if terminated or truncated:
+                episodes.append(Episode(reward_sum, length))
+                log(f"episode {len(episodes)}: return {reward_sum:.6g}, length {length}")
+                obs, _ = env.reset()
+                reward_sum, length, trail = 0.0, 0, []
+    finally:
+        env.close()
+    if not episodes:
+        log(
+            f"no episode ended within {settings.n_timesteps} steps "
+            f"(the one under way: {length} steps, return {reward_sum:.6g})"
+        )
+    if settings.record is not None:
+        fps = int(env.metadata.get("render_fps", 30) or 30)
+        write_gif(frames, Path(settings.record), fps)
+        log(f"recorded {len(frames)} frames to {settings.record}")
+    return episodes

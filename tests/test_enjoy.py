@@ -1,0 +1,94 @@
+"""``sb3-ertsq enjoy``: finding the model, running it, printing its episodes, recording a GIF (read back)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from sb3_ertsq import ERTSQ, QLearning
+from sb3_ertsq.cli import main
+from sb3_ertsq.experiment.enjoy import TRAIL_COLOR, EnjoySettings, enjoy, find_model, render_mode_for
+from sb3_ertsq.experiment.registry import ExperimentError
+
+MAZE = "MazeEnv-v0"
+
+
+@pytest.fixture(scope="module")
+def maze_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("maze")
+    ERTSQ(MAZE, seed=0).learn(300_000).save(folder / "maze_ertsq")  # a second or two: it then reaches the goal
+    return folder
+
+
+def test_find_model_takes_a_file_a_save_path_or_a_folder(tmp_path: Path) -> None:
+    (tmp_path / "a.zip").write_bytes(b"")
+    assert find_model(str(tmp_path / "a.zip"), MAZE) == tmp_path / "a.zip"
+    assert find_model(str(tmp_path / "a"), MAZE) == tmp_path / "a.zip"
+    assert find_model(str(tmp_path), MAZE) == tmp_path / "a.zip"  # the folder's only model
+    (tmp_path / "a.checkpoint.zip").write_bytes(b"")
+    assert find_model(str(tmp_path), MAZE) == tmp_path / "a.zip"  # checkpoints aside
+    (tmp_path / "b.zip").write_bytes(b"")
+    with pytest.raises(ExperimentError, match="several models"):
+        find_model(str(tmp_path), MAZE)
+    (tmp_path / f"{MAZE}.zip").write_bytes(b"")
+    assert find_model(str(tmp_path), MAZE) == tmp_path / f"{MAZE}.zip"  # rl-zoo3's name wins
+    with pytest.raises(ExperimentError, match="no model at"):
+        find_model(str(tmp_path / "missing"), MAZE)
+
+
+def test_render_mode_follows_the_display_and_the_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert render_mode_for("MountainCar-v0", render=True, record=False) == "rgb_array"
+    assert render_mode_for(MAZE, render=False, record=False) is None
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert render_mode_for("MountainCar-v0", render=True, record=False) == "human"
+    assert render_mode_for("MountainCar-v0", render=True, record=True) == "rgb_array"  # frames are needed
+    assert render_mode_for(MAZE, render=True, record=False) == "rgb_array"  # the maze has no window
+
+
+def test_enjoy_prints_the_episodes_of_the_greedy_agent(maze_model: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["enjoy", "--algo", "ertsq", "--env", MAZE, "-f", str(maze_model), "-n", "2000", "--no-render"]) == 0
+    out = capsys.readouterr().out
+    assert "greedy actions" in out and out.count("episode ") >= 2
+    episodes = enjoy(EnjoySettings("ertsq", MAZE, str(maze_model), n_timesteps=2000, render=False), log=lambda line: None)
+    lengths = [episode.length for episode in episodes]
+    assert sum(lengths) <= 2000 and all(episode.reward > 0 for episode in episodes)  # the goal's +100, every time
+    assert str(lengths[0]) in out
+
+
+def test_record_writes_a_gif_of_the_path_and_the_tree(maze_model: Path, tmp_path: Path) -> None:
+    out = tmp_path / "agent.gif"
+    settings = EnjoySettings("ertsq", MAZE, str(maze_model), n_timesteps=120, record=str(out), show_tree=True, frame_skip=3)
+    enjoy(settings, log=lambda line: None)
+    with Image.open(out) as gif:
+        assert gif.n_frames == 40 and gif.size == (616, 616)
+        gif.seek(39)
+        late = np.asarray(gif.convert("RGB"))
+        gif.seek(0)
+        first = np.asarray(gif.convert("RGB"))
+    trail = np.all(np.abs(late.astype(int) - TRAIL_COLOR) <= 8, axis=-1)
+    assert trail.sum() > 0 and np.all(np.abs(first.astype(int) - TRAIL_COLOR) > 8, axis=-1).all()  # the path grows
+
+
+def test_stochastic_actions_and_bad_requests(maze_model: Path, tmp_path: Path) -> None:
+    base = ["enjoy", "--algo", "ertsq", "--env", MAZE, "-f", str(maze_model), "-n", "50", "--no-render"]
+    assert main([*base, "--stochastic"]) == 0
+    for extra in (["--record", str(tmp_path / "a.mp4")], ["--stochastic", "--deterministic"], ["--frame-skip", "0"]):
+        with pytest.raises(SystemExit) as caught:
+            main([*base, *extra])
+        assert caught.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["enjoy", "--algo", "ertsq", "--env", MAZE, "-f", str(tmp_path / "nothing")])
+
+
+def test_a_gymnasium_env_model_runs(tmp_path: Path) -> None:
+    QLearning("MountainCar-v0", seed=0, bins=8).learn(3_000).save(tmp_path / "car")
+    episodes = enjoy(
+        EnjoySettings("qlearning", "MountainCar-v0", str(tmp_path / "car"), n_timesteps=450, render=False),
+        log=lambda line: None,
+    )
+    assert [episode.length for episode in episodes] == [200, 200]  # greedy on 3,000 steps: the time limit, twice
