@@ -145,7 +145,7 @@ def enjoy(settings: EnjoySettings, log: Any = print) -> list[Episode]:
         for step in range(settings.n_timesteps):
             if settings.record is not None and step % settings.frame_skip == 0:
                 frame = env.render()
-                if frame is not None:
+                if isinstance(frame, np.ndarray):  # rgb_array
                     frames.append(overlay(frame, trail, leaves) if settings.env == MAZE else frame)
             action, _ = model.predict(obs, deterministic=settings.deterministic)
             obs, reward, terminated, truncated, _ = env.step(int(action))
