@@ -164,7 +164,53 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
     add_enjoy_arguments(
         commands.add_parser("enjoy", help="watch a trained agent, or record it", description=ENJOY_DESCRIPTION)
     )
+    add_plot_arguments(
+        commands.add_parser("plot", help="plot learning curves, or a model's tree", description=PLOT_DESCRIPTION)
+    )
     return parser
+
+
+PLOT_DESCRIPTION = (
+    "Learning curves of run folders (Monitor CSVs or TensorBoard event files; each folder one line, its runs the seeds: "
+    "mean and 95%% band), or with --tree a saved model's partition and greedy policy, as PNG."
+)
+
+
+def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``plot`` flags."""
+    parser.add_argument("-f", "--folders", nargs="+", default=[], help="run folders, one line each")
+    parser.add_argument("--x", default="timesteps", choices=["timesteps", "episodes"], help="the x-axis")
+    parser.add_argument("--y", default="length", choices=["length", "reward"], help="episode length or return")
+    parser.add_argument("--window", type=int, default=10, help="Monitor curves: a trailing mean over this many episodes")
+    parser.add_argument("--labels", nargs="+", default=None, help="one name per folder (default: the folder names)")
+    parser.add_argument("--tree", default=None, metavar="MODEL", help="a saved model: draw its partition and greedy policy")
+    parser.add_argument("--algo", default=None, choices=list(ALGORITHMS), help="with --tree: the model's algorithm")
+    parser.add_argument("--env", default=None, help="with --tree: the env (arrows for the built-in envs' actions)")
+    parser.add_argument("-o", "--out", required=True, help="the PNG to write")
+    parser.set_defaults(command_parser=parser)
+
+
+def _run_plot(namespace: argparse.Namespace) -> int:
+    from sb3_ertsq.experiment.plot import plot_curves, plot_tree
+
+    parser = namespace.command_parser
+    if namespace.tree is not None and (namespace.folders or namespace.algo is None):
+        parser.error("--tree takes a model and --algo, not -f folders")
+    if namespace.tree is None and not namespace.folders:
+        parser.error("give run folders with -f, or a model with --tree")
+    try:
+        if namespace.tree is not None:
+            plot_tree(algorithm_class(namespace.algo).load(namespace.tree), namespace.out, env_id=namespace.env)
+        else:
+            curves = plot_curves(
+                namespace.folders, namespace.out, namespace.x, namespace.y, namespace.window, namespace.labels
+            )
+            for label, (x, mean, _) in curves.items():
+                print(f"{label}: {len(x)} points, last {namespace.y} {mean[-1]:.6g} at {namespace.x} {x[-1]:.6g}")
+    except (CLIError, ExperimentError) as error:
+        parser.error(str(error))
+    print(f"wrote {namespace.out}")
+    return 0
 
 
 ENJOY_DESCRIPTION = (
@@ -701,6 +747,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
         return _run_sweep(namespace)
     if namespace.command == "enjoy":
         return _run_enjoy(namespace)
+    if namespace.command == "plot":
+        return _run_plot(namespace)
     return _run_train(namespace.command_parser, namespace, shlex.join([prog, *argv]))
 
 
