@@ -51,6 +51,7 @@ import sb3_ertsq
 from sb3_ertsq.common.env_util import make_dummy_vec_env
 from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
 from sb3_ertsq.experiment import paper_hyperparams
+from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
 from sb3_ertsq.experiment.provenance import cpu_name, git_commit
 from sb3_ertsq.experiment.report import update_section
 
@@ -67,21 +68,8 @@ DEFAULT_REPEATS = 7
 QUICK_SCALE = 0.02
 QUICK_REPEATS = 1
 
-# rl-baselines3-zoo, hyperparams/dqn.yml, MountainCar-v0 (n_timesteps 1.2e5 there; we time a slice of it).
-ZOO_DQN_MOUNTAIN_CAR: dict[str, Any] = {
-    "policy": "MlpPolicy",
-    "learning_rate": 4e-3,
-    "batch_size": 128,
-    "buffer_size": 10_000,
-    "learning_starts": 1000,
-    "gamma": 0.98,
-    "target_update_interval": 600,
-    "train_freq": 16,
-    "gradient_steps": 8,
-    "exploration_fraction": 0.2,
-    "exploration_final_eps": 0.07,
-    "policy_kwargs": {"net_arch": [256, 256]},
-}
+# rl-baselines3-zoo's MountainCar-v0 DQN (n_timesteps 1.2e5 there; we time a slice of it).
+ZOO_DQN_MOUNTAIN_CAR: dict[str, Any] = {"policy": "MlpPolicy", **RL_ZOO3_DQN["MountainCar-v0"]}
 
 
 # ---------------------------------------------------------------------------------------------------- helpers

@@ -18,6 +18,7 @@ the figure of a 1x run. ``dqn`` is SB3's DQN with rl-zoo3's tuned settings, run 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import statistics
@@ -31,6 +32,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_ertsq.experiment import ALGORITHMS
+from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
 from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, default_hyperparams_file, load_hyperparams, resolve_hyperparams
 from sb3_ertsq.experiment.protocol import parallel_map
 from sb3_ertsq.experiment.provenance import git_commit, machine
@@ -50,49 +52,6 @@ ALGOS = ("qlearning", "erqlearning", "dynaq", "treedynaq", "ertsq")
 TREE = ("treedynaq", "ertsq")
 DQN = "dqn"
 NAMES = {**{algo: ALGORITHMS[algo].__name__ for algo in ALGOS}, DQN: "SB3 DQN (rl-zoo3)"}
-
-# rl-baselines3-zoo's tuned DQN (hyperparams/dqn.yml, the entries its benchmark scores come from).
-RL_ZOO3_DQN: dict[str, dict[str, Any]] = {
-    "MountainCar-v0": {
-        "learning_rate": 4e-3,
-        "batch_size": 128,
-        "buffer_size": 10_000,
-        "learning_starts": 1_000,
-        "gamma": 0.98,
-        "target_update_interval": 600,
-        "train_freq": 16,
-        "gradient_steps": 8,
-        "exploration_fraction": 0.2,
-        "exploration_final_eps": 0.07,
-        "policy_kwargs": {"net_arch": [256, 256]},
-    },
-    "Acrobot-v1": {
-        "learning_rate": 6.3e-4,
-        "batch_size": 128,
-        "buffer_size": 50_000,
-        "learning_starts": 0,
-        "gamma": 0.99,
-        "target_update_interval": 250,
-        "train_freq": 4,
-        "gradient_steps": -1,
-        "exploration_fraction": 0.12,
-        "exploration_final_eps": 0.1,
-        "policy_kwargs": {"net_arch": [256, 256]},
-    },
-    "CartPole-v1": {
-        "learning_rate": 2.3e-3,
-        "batch_size": 64,
-        "buffer_size": 100_000,
-        "learning_starts": 1_000,
-        "gamma": 0.99,
-        "target_update_interval": 10,
-        "train_freq": 256,
-        "gradient_steps": 128,
-        "exploration_fraction": 0.16,
-        "exploration_final_eps": 0.04,
-        "policy_kwargs": {"net_arch": [256, 256]},
-    },
-}
 
 # The constructors' defaults before issue 14 unified them (QLearning, ERQLearning, DynaQ: β 0.1, γ 0.99, ε 0.1;
 # the tree methods: Table I's β 0.7, γ 0.8, ε 0.05, T 5, σ²_sth in grid cells, no condition 4).
@@ -131,7 +90,7 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
 def tuned_settings(algo: str, env_id: str) -> dict[str, Any]:
     """The constructor arguments of ``scripts/hyperparams/<algo>.yml`` for ``env_id`` (DQN: rl-zoo3's)."""
     if algo == DQN:
-        return dict(RL_ZOO3_DQN[env_id])
+        return copy.deepcopy(RL_ZOO3_DQN[env_id])  # SB3 may keep and change policy_kwargs
     path = default_hyperparams_file(algo)
     entry, notice = load_hyperparams(path, env_id)
     if notice is not None:
