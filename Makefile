@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 PYTEST_ARGS ?= -n 2 -q
 
-.PHONY: install train test lint type format check bench clean
+.PHONY: install train test lint type format check bench docs clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -43,10 +43,14 @@ format: $(VENV)/.installed
 
 check: lint type test
 
+# The documentation site: warnings are errors and every reference must resolve (tests/test_docs.py builds it the same way).
+docs: $(VENV)/.installed
+	$(BIN)/python -m sphinx -W --keep-going -n -b html docs docs/_build/html
+
 bench: install
 	$(BIN)/python benchmarks/bench_speed.py
 
 # numba's compiled kernels live in ~/.cache/sb3_ertsq/numba/<hash of the sources> (sb3_ertsq/common/numba_cache.py):
 # an edit never runs stale code, so nothing needs clearing by hand (`make install` compiles the edited sources again).
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache docs/_build

@@ -37,8 +37,8 @@ EMULATED_WRAPPERS: tuple[type, ...] = (DiscretizeObservation, Monitor, TimeLimit
 class NativeVecEnv(VecEnv, TransitionSource):
     """A compiled VecEnv of ``n_envs`` copies of a built-in env, with discretized observations.
 
-    Observations are ``{"state": (n, d) float64, "cell": (n,) int64}`` (:func:`discretized_space` of the env's Box
-    and ``grid``). Randomness (the maze's start corners) comes from one :mod:`sb3_ertsq.common.rng` state per copy,
+    Observations are ``{"state": (n, d) float64, "cell": (n,) int64}`` (``discretized_space`` of the env's Box
+    and ``grid``). Randomness (the maze's start corners) comes from one ``sb3_ertsq.common.rng`` state per copy,
     seeded with ``seed + k`` for copy k, as ``make_vec_env`` seeds ``DummyVecEnv`` copies; ``seed(s)`` reseeds
     them at the next ``reset()``, as in SB3. Rewards are float64.
 

@@ -311,7 +311,7 @@ class EpisodesToThresholdCallback(BaseCallback):
     """Logs the paper's sample-efficiency metric: episodes until the average episode length falls to a threshold.
 
     After each finished episode, the mean length of the last ``window`` episodes is compared to ``threshold``;
-    the first episode count at which it is <= ``threshold`` is kept in :attr:`episodes_to_threshold` and recorded
+    the first episode count at which it is <= ``threshold`` is kept in ``episodes_to_threshold`` and recorded
     as ``key`` (``rollout/episodes_to_threshold``) at every episode end from then on. The paper averages over 40
     independent rounds; within one run, ``window`` episodes play that part (``window=1``: the first episode that is
     short enough). Episode lengths come from the model's Monitor statistics (``ep_info_buffer``).

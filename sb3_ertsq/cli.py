@@ -172,7 +172,7 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
 
 PLOT_DESCRIPTION = (
     "Learning curves of run folders (Monitor CSVs or TensorBoard event files; each folder one line, its runs the seeds: "
-    "mean and 95%% band), or with --tree a saved model's partition and greedy policy, as PNG."
+    "mean and 95% band), or with --tree a saved model's partition and greedy policy, as PNG."
 )
 
 

@@ -10,7 +10,15 @@ from PIL import Image
 
 from sb3_ertsq import ERTSQ, QLearning
 from sb3_ertsq.cli import main
-from sb3_ertsq.experiment.enjoy import TRAIL_COLOR, EnjoySettings, enjoy, find_model, render_mode_for
+from sb3_ertsq.experiment.enjoy import (
+    TRAIL_COLOR,
+    EnjoySettings,
+    enjoy,
+    find_model,
+    palette_images,
+    render_mode_for,
+    write_gif,
+)
 from sb3_ertsq.experiment.registry import ExperimentError
 
 MAZE = "MazeEnv-v0"
@@ -92,3 +100,33 @@ def test_a_gymnasium_env_model_runs(tmp_path: Path) -> None:
         log=lambda line: None,
     )
     assert [episode.length for episode in episodes] == [200, 200]  # greedy on 3,000 steps: the time limit, twice
+
+
+def _read_gif(path: Path) -> list[np.ndarray]:
+    with Image.open(path) as gif:
+        frames = []
+        for k in range(gif.n_frames):
+            gif.seek(k)
+            frames.append(np.asarray(gif.convert("RGB")))
+        return frames
+
+
+@pytest.mark.parametrize("n_colours", [3, 256, 300])
+def test_gif_frames_come_back_exactly_with_few_colours_and_are_quantized_with_many(tmp_path: Path, n_colours: int) -> None:
+    """Frames using <= 256 colours in all are written with their own palette: read back pixel for pixel; with more,
+    Pillow's quantizing takes over (palette_images declines) and the GIF is still written."""
+    rng = np.random.default_rng(0)
+    colours = rng.choice(1 << 24, size=n_colours, replace=False)
+    rgb = np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8)
+    frames = [rgb[rng.integers(0, n_colours, size=(24, 32))] for _ in range(5)]
+    frames[1] = frames[0].copy()  # an unchanged frame (the writer may merge it with the previous one)
+    path = tmp_path / "frames.gif"
+    write_gif(frames, path, fps=10)
+    assert (palette_images(frames) is None) == (n_colours > 256)
+    back = _read_gif(path)
+    assert back[0].shape == frames[0].shape
+    if n_colours <= 256:
+        distinct = [frames[0], *frames[2:]]
+        assert len(back) == len(distinct)
+        for original, read in zip(distinct, back, strict=True):
+            np.testing.assert_array_equal(read, original)

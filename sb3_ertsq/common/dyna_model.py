@@ -252,7 +252,7 @@ class DynaModel(ModelComponent):
         return check_int("s", s, 0, self.n_cells - 1), check_int("a", a, 0, self.n_actions - 1)
 
     def update(self, s: int, a: int, s_next: int, reward: float, terminal: bool) -> bool:
-        """Model(s, a) <- (s', r, terminal); returns whether (s, a) was new (see :func:`model_update`)."""
+        """Model(s, a) <- (s', r, terminal); returns whether (s, a) was new (see ``model_update``)."""
         s, a = self._check_pair(s, a)
         s_next = check_int("s_next", s_next, 0, self.n_cells - 1)
         reward = float(reward)

@@ -337,7 +337,7 @@ class ExperienceTable(ModelComponent):
         return f"ExperienceTable(buffer_size={self.capacity}, replacement={self.replacement!r}, size={self.size})"
 
     def add(self, s: int, a: int, s_next: int, reward: float, terminal: bool) -> int:
-        """Offer one experience; returns the slot written, -1 if dropped (see :func:`table_add`)."""
+        """Offer one experience; returns the slot written, -1 if dropped (see ``table_add``)."""
         for name, value in (("s", s), ("a", a), ("s_next", s_next)):
             check_int(name, value, 0)
         reward = float(reward)

@@ -663,7 +663,7 @@ class TabularAlgorithm(BaseAlgorithm):
         """Load a model saved by ``save``, without unpickling anything.
 
         A truncated, corrupted, foreign or pickle-holding file, or one whose values or arrays are not valid, raises
-        :class:`DamagedModelFileError` saying what is wrong; ``kwargs`` override saved constructor arguments and are
+        :class:`~sb3_ertsq.DamagedModelFileError` saying what is wrong; ``kwargs`` override saved constructor arguments and are
         validated like them; ``env`` must match the model's spaces (ValueError naming both otherwise).
         """
         if custom_objects:

@@ -1,9 +1,9 @@
 """What the command line, the scripts and the benchmarks share to run experiments.
 
-- :mod:`~sb3_ertsq.experiment.registry`: the ``--algo`` keys, the paper's protocol and thresholds per env;
-- :mod:`~sb3_ertsq.experiment.hyperparams`: rl-zoo3-style hyperparameter files and ``key=value`` overrides;
-- :mod:`~sb3_ertsq.experiment.protocol`: rounds of episodes, the episodes-to-threshold metric with bootstrap CIs;
-- :mod:`~sb3_ertsq.experiment.provenance`: the commit, machine and versions recorded beside results.
+- ``sb3_ertsq.experiment.registry``: the ``--algo`` keys, the paper's protocol and thresholds per env;
+- ``sb3_ertsq.experiment.hyperparams``: rl-zoo3-style hyperparameter files and ``key=value`` overrides;
+- ``sb3_ertsq.experiment.protocol``: rounds of episodes, the episodes-to-threshold metric with bootstrap CIs;
+- ``sb3_ertsq.experiment.provenance``: the commit, machine and versions recorded beside results.
 """
 
 from sb3_ertsq.experiment.hyperparams import (

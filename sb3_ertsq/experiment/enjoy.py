@@ -107,13 +107,44 @@ def overlay(frame: np.ndarray, trail: list[np.ndarray], leaves: list[tuple[np.nd
     return image
 
 
+def _colour_codes(frame: np.ndarray) -> np.ndarray:
+    rgb = np.asarray(frame, dtype=np.uint32)
+    return (rgb[..., 0] << 16) | (rgb[..., 1] << 8) | rgb[..., 2]
+
+
+def palette_images(frames: list[np.ndarray]) -> list[Any] | None:
+    """The frames as palette images of their own colours, exactly, when all of them together use at most 256
+    (the built-in envs' drawings do); None otherwise. Pillow's per-frame quantizing takes far longer."""
+    from PIL import Image
+
+    if any(np.ndim(frame) != 3 or np.shape(frame)[-1] != 3 for frame in frames):
+        return None
+    seen = np.zeros(1 << 24, dtype=bool)  # one flag per RGB colour: 16 MB, and no sorting of every pixel
+    for frame in frames:
+        seen[_colour_codes(frame)] = True
+    colours = np.flatnonzero(seen)
+    if colours.size > 256:
+        return None
+    index_of = np.zeros(1 << 24, dtype=np.uint8)
+    index_of[colours] = np.arange(colours.size, dtype=np.uint8)
+    palette = np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], axis=1).astype(np.uint8).ravel().tolist()
+    images = []
+    for frame in frames:
+        image = Image.fromarray(index_of[_colour_codes(frame)])  # mode "L": putpalette makes it "P"
+        image.putpalette(palette)
+        images.append(image)
+    return images
+
+
 def write_gif(frames: list[np.ndarray], path: Path, fps: int) -> None:
     """``frames`` (RGB uint8) as an animated GIF that loops."""
     from PIL import Image
 
     if not frames:
         raise ExperimentError("nothing to record: the env rendered no frames")
-    images = [Image.fromarray(np.ascontiguousarray(frame)) for frame in frames]
+    images = palette_images(frames)
+    if images is None:
+        images = [Image.fromarray(np.ascontiguousarray(frame)) for frame in frames]  # Pillow quantizes each frame
     path.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(path, save_all=True, append_images=images[1:], duration=max(1, round(1000 / fps)), loop=0)
 

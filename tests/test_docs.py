@@ -1,0 +1,223 @@
+"""The documentation site: it builds with warnings as errors, its links resolve offline, and its examples run.
+
+Every ```python block of a page runs (the page's blocks in order, in one fresh interpreter, in an empty folder);
+every ```bash block runs as one script per page, except the lines of ``NOT_RUN`` (each with the test that covers
+it instead) and with the budgets of ``SMALLER_BUDGETS``. The README's examples are held to the same rule.
+Pseudo-code is fenced as ```text, never as ```python.
+"""
+
+from __future__ import annotations
+
+import html.parser
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
+import pytest
+
+pytest.importorskip("sphinx")
+pytest.importorskip("myst_parser")
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+PAGES = sorted(p for p in DOCS.rglob("*.md") if "_build" not in p.parts)
+README = ROOT / "README.md"
+
+# Lines of ```bash blocks that this test does not run, by their start, and why.
+NOT_RUN = {
+    "make train": "the README's main job; `.ci/run` runs `make install`, and `sb3-ertsq train ...` (what it runs) runs here",
+    "make test": "the test command CI itself runs",
+    "make docs": "test_site_builds_without_warnings builds the site as `make docs` does",
+    "pip install": "CI installs the project and its extras from pyproject.toml (`make install`)",
+    "tensorboard --logdir": "a server that runs until stopped; tests/test_tensorboard_server.py starts one on a run folder",
+    "python scripts/reproduce_paper.py": "3-6 minutes; its --quick mode runs in tests/test_reproduce_paper.py",
+    "python benchmarks/bench_speed.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
+    "python benchmarks/bench_gym_envs.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
+}
+# The same commands with smaller budgets: what they do is unchanged, only how long.
+SMALLER_BUDGETS = {
+    "--n-trials 20": "--n-trials 2",
+    "--n-trials 50": "--n-trials 2",
+    "--n-timesteps 100000": "--n-timesteps 20000",
+}
+FENCE = re.compile(r"^(\s*)```(\w*)\s*$")
+
+
+def code_blocks(path: Path, language: str) -> list[str]:
+    """The bodies of the page's top-level fenced blocks of ``language`` (a fence's info string is its language)."""
+    blocks, body, current, indent = [], [], None, ""
+    for line in path.read_text(encoding="utf-8").splitlines():
+        match = FENCE.match(line)
+        if current is None and match and match.group(2):
+            current, indent, body = match.group(2), match.group(1), []
+        elif current is not None and match and not match.group(2):
+            if current == language:
+                blocks.append("\n".join(body))
+            current = None
+        elif current is not None:
+            body.append(line[len(indent) :] if line.startswith(indent) else line)
+    return blocks
+
+
+def pages_with(language: str) -> list[Path]:
+    return [p for p in [README, *PAGES] if code_blocks(p, language)]
+
+
+def page_id(path: Path) -> str:
+    return str(path.relative_to(ROOT))
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The site as `make docs` builds it: -W (warnings are errors), -n (every reference must resolve), from scratch."""
+    out = tmp_path_factory.mktemp("site")
+    result = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-n", "-E", "-q", "-b", "html", str(DOCS), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, f"the site does not build cleanly:\n{result.stdout[-3000:]}\n{result.stderr[-6000:]}"
+    return out
+
+
+def test_site_builds_without_warnings(site: Path) -> None:
+    """Every page of docs/ is in the site (none orphaned), with the API reference generated from the docstrings."""
+    built = {p.relative_to(site).with_suffix("") for p in site.rglob("*.html")}
+    for page in PAGES:
+        assert page.relative_to(DOCS).with_suffix("") in built, f"{page_id(page)} is not in the site"
+    api = (site / "api.html").read_text(encoding="utf-8")
+    for name in (
+        "sb3_ertsq.ERTSQ",
+        "sb3_ertsq.QLearning",
+        "sb3_ertsq.callbacks.LearnerStatsCallback",
+        "sb3_ertsq.UniformGrid",
+    ):
+        assert f'id="{name}"' in api, f"the API reference has no entry for {name}"
+    ertsq = (site / "algorithms" / "ertsq.html").read_text(encoding="utf-8")
+    assert "exploration_weight" in ertsq and "λ (eq. 13)" in ertsq, "the ERTSQ page lacks its parameter table"
+    cli = (site / "cli.html").read_text(encoding="utf-8")
+    assert "--n-timesteps" in cli and "--record" in cli, "the command line page lacks the commands' --help"
+
+
+class _Links(html.parser.HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.links: list[str] = []
+        self.ids: set[str] = set()
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        for name, value in attrs:
+            if value is None:
+                continue
+            if name == "id":
+                self.ids.add(value)
+            elif (tag == "a" and name == "href") or (tag in ("img", "script") and name == "src"):
+                self.links.append(value)
+            elif tag == "link" and name == "href":
+                self.links.append(value)
+
+
+def _parse(path: Path) -> _Links:
+    parser = _Links()
+    parser.feed(path.read_text(encoding="utf-8"))
+    return parser
+
+
+def test_every_link_of_the_site_resolves_offline(site: Path) -> None:
+    """Each relative link and image of every built page names a file of the site, and its #anchor an id there;
+    external links are well-formed http(s) or mailto URLs (reaching them would need a network)."""
+    parsed = {p: _parse(p) for p in site.rglob("*.html")}
+    broken = []
+    n_checked = 0
+    for page, links in parsed.items():
+        for link in links.links:
+            url = urlparse(link)
+            if url.scheme in ("http", "https"):
+                if not url.netloc:
+                    broken.append(f"{page.relative_to(site)}: malformed URL {link}")
+                continue
+            if url.scheme in ("mailto", "data"):
+                continue
+            assert not url.scheme, f"{page.relative_to(site)}: unexpected link scheme in {link}"
+            target = (page.parent / unquote(url.path)).resolve() if url.path else page
+            n_checked += 1
+            if not target.exists():
+                broken.append(f"{page.relative_to(site)}: {link} -> no such file")
+            elif url.fragment and target.suffix == ".html":
+                ids = parsed[target].ids if target in parsed else _parse(target).ids
+                if unquote(url.fragment) not in ids:
+                    broken.append(f"{page.relative_to(site)}: {link} -> no anchor #{url.fragment}")
+    assert n_checked > 200, f"only {n_checked} internal links found: the check is not looking at the site"
+    assert not broken, "broken links:\n" + "\n".join(broken)
+
+
+def test_readme_links_resolve() -> None:
+    """The README's relative links (read on the repository's front page) name files that exist."""
+    links = re.findall(r"\]\(([^)\s]+)\)", README.read_text(encoding="utf-8"))
+    relative = [link for link in links if not urlparse(link).scheme]
+    assert relative, "the README has no relative links: the pattern is not finding them"
+    missing = [link for link in relative if not (ROOT / unquote(link.split("#")[0])).exists()]
+    assert not missing, f"README links to missing files: {missing}"
+
+
+def _example_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["MPLBACKEND"] = "Agg"
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    env.pop("DISPLAY", None)  # `enjoy` renders to frames, never to a window
+    return env
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("page", pages_with("python"), ids=page_id)
+def test_python_examples_run(page: Path, tmp_path: Path) -> None:
+    """The page's ```python blocks run, in order, as one script in an empty folder."""
+    script = tmp_path / "examples.py"
+    script.write_text("\n\n".join(code_blocks(page, "python")), encoding="utf-8")
+    result = subprocess.run(
+        [sys.executable, str(script)], cwd=tmp_path, env=_example_env(), capture_output=True, text=True, timeout=580
+    )
+    assert result.returncode == 0, f"{page_id(page)}'s examples fail:\n{result.stdout[-2000:]}\n{result.stderr[-4000:]}"
+
+
+def runnable_script(blocks: list[str]) -> tuple[str, list[str]]:
+    """The blocks as one bash script: NOT_RUN lines left out (returned), SMALLER_BUDGETS applied."""
+    lines, skipped = ["set -euo pipefail"], []
+    for block in blocks:
+        for line in block.splitlines():
+            command = line.strip()
+            if any(command.startswith(prefix) for prefix in NOT_RUN):
+                skipped.append(command)
+                continue
+            for large, small in SMALLER_BUDGETS.items():
+                line = line.replace(large, small)
+            lines.append(line)
+    return "\n".join(lines) + "\n", skipped
+
+
+def test_not_run_lines_are_all_still_in_the_docs() -> None:
+    """Every NOT_RUN entry matches a documented line (a stale exception would hide nothing, but lie)."""
+    skipped = [line for page in pages_with("bash") for line in runnable_script(code_blocks(page, "bash"))[1]]
+    for prefix in NOT_RUN:
+        assert any(line.startswith(prefix) for line in skipped), f"NOT_RUN has {prefix!r}, which no page shows"
+
+
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("page", pages_with("bash"), ids=page_id)
+def test_shell_examples_run(page: Path, tmp_path: Path) -> None:
+    """The page's ```bash blocks run, in order, as one script in a folder holding the repository's scripts."""
+    script, _ = runnable_script(code_blocks(page, "bash"))
+    for folder in ("scripts", "benchmarks", "notebooks"):
+        (tmp_path / folder).symlink_to(ROOT / folder)
+    (tmp_path / "docs" / "img").mkdir(parents=True)
+    (tmp_path / "examples.sh").write_text(script, encoding="utf-8")
+    result = subprocess.run(
+        ["bash", "examples.sh"], cwd=tmp_path, env=_example_env(), capture_output=True, text=True, timeout=880
+    )
+    assert result.returncode == 0, (
+        f"{page_id(page)}'s shell examples fail:\n{script}\n{result.stdout[-3000:]}\n{result.stderr[-4000:]}"
+    )
