@@ -6,9 +6,14 @@ re-binds its kernel with the schedules' values every :data:`SCHEDULE_REFRESH_STE
 hot loop stays the constant one's. The values are piecewise constant over those steps: 1/1,000 of a 100,000-step
 budget per refresh at most, finer than DQN's ``train_freq`` of 4-16 steps per learning-rate update.
 
+A schedule may reach the open bound of its range (β = 0) at progress remaining 0 only, as SB3's ``LinearSchedule``
+to 0 and rl-zoo3's ``lin_<x>`` strings do: that value is taken once learning has made its last step, and no update
+uses it.
+
 A model file holds JSON, never pickles (sb3_ertsq.common.model_file): SB3's ``ConstantSchedule``,
 ``LinearSchedule`` and ``FloatSchedule`` of them are saved by their parameters and come back as the same
-schedules; any other callable cannot be, and is saved as the constant it had when saved, with a warning.
+schedules, as is rl-zoo3's ``SimpleLinearSchedule`` (its ``lin_<x>``), as the SB3 ``LinearSchedule`` it equals;
+any other callable cannot be, and is saved as the constant it had when saved, with a warning.
 """
 
 from __future__ import annotations
@@ -49,8 +54,9 @@ def schedule_value(
     if not callable(schedule):
         return float(schedule)
     value = schedule(progress_remaining)
+    # at progress remaining 0 learning is over: an open bound is allowed there (see the module)
     try:
-        return check_real(name, value, low, high, low_open)
+        return check_real(name, value, low, high, low_open and progress_remaining > 0.0)
     except (TypeError, ValueError) as error:
         raise ValueError(
             f"the schedule {schedule!r} of {name} gave {value!r} at progress remaining {progress_remaining:g}: {error}"
@@ -94,6 +100,9 @@ def schedule_to_json(name: str, value: Any, progress_remaining: float) -> Any:
             "end": float(value.end),
             "end_fraction": float(value.end_fraction),
         }
+    if _is_zoo_linear_schedule(value):
+        # rl-zoo3's lin_<x>: x * progress remaining, which is SB3's LinearSchedule(x, 0, 1)
+        return {"schedule": "LinearSchedule", "start": float(value.initial_value), "end": 0.0, "end_fraction": 1.0}
     now = float(value(progress_remaining))
     warnings.warn(
         f"{name} is the schedule {value!r}, which a model file cannot hold without pickling: it is saved as its current "
@@ -102,6 +111,16 @@ def schedule_to_json(name: str, value: Any, progress_remaining: float) -> Any:
         stacklevel=4,
     )
     return now
+
+
+def _is_zoo_linear_schedule(value: Any) -> bool:
+    """Whether ``value`` is rl-zoo3's ``SimpleLinearSchedule`` (recognized by name: rl-zoo3 is an optional extra)."""
+    kind = type(value)
+    return (
+        kind.__name__ == "SimpleLinearSchedule"
+        and kind.__module__.split(".")[0] == "rl_zoo3"
+        and isinstance(getattr(value, "initial_value", None), float)
+    )
 
 
 def schedule_from_json(name: str, value: Any) -> Any:

@@ -665,9 +665,13 @@ class TabularAlgorithm(BaseAlgorithm):
         A truncated, corrupted, foreign or pickle-holding file, or one whose values or arrays are not valid, raises
         :class:`DamagedModelFileError` saying what is wrong; ``kwargs`` override saved constructor arguments and are
         validated like them; ``env`` must match the model's spaces (ValueError naming both otherwise).
+
+        ``custom_objects`` is taken for SB3's signature and ignored: in SB3 it stands in for saved objects that cannot be
+        unpickled, and these files hold none (rl-zoo3's ``enjoy`` passes placeholders for ``learning_rate``,
+        ``lr_schedule`` and ``clip_range`` this way). To change a saved value, pass it in ``kwargs``.
         """
-        if custom_objects:
-            raise ValueError("sb3_ertsq model files hold no pickled objects: custom_objects has nothing to replace")
+        if custom_objects is not None and not isinstance(custom_objects, dict):
+            raise ValueError(f"custom_objects must be a dict or None, got {custom_objects!r}")
         raw, origin = persistence.read_source(path)
         model = persistence.load_model(cls, read_model_file(raw, origin, expected=cls.__name__), origin, kwargs)
         if env is not None:
