@@ -27,7 +27,7 @@ import numpy as np
 
 from sb3_ertsq import ERTSQ
 from sb3_ertsq.common.env_util import make_dummy_vec_env
-from sb3_ertsq.experiment.hyperparams import load_hyperparams
+from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, load_hyperparams
 from sb3_ertsq.experiment.protocol import bootstrap_episodes_to_threshold, run_round
 from sb3_ertsq.experiment.provenance import machine
 from sb3_ertsq.experiment.registry import PAPER_PROTOCOL
@@ -46,7 +46,8 @@ CASES = (
 def settings(env_id: str) -> dict[str, Any]:
     entry, _ = load_hyperparams(ROOT / "scripts" / "hyperparams" / "ertsq.yml", env_id)
     entry = dict(entry)
-    entry.pop("n_timesteps", None)
+    for key in EXTRA_KEYS:
+        entry.pop(key, None)
     return entry
 
 

@@ -36,7 +36,9 @@ PROBE = """
 import json, sys, time, yaml
 import sb3_ertsq
 cls_name, env_id, yaml_path, steps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-settings = dict(yaml.safe_load(open(yaml_path))[env_id]); settings.pop("n_timesteps", None)
+settings = dict(yaml.safe_load(open(yaml_path))[env_id])
+for key in ("policy", "n_timesteps"):
+    settings.pop(key, None)
 cls = getattr(sb3_ertsq, cls_name)
 cls(env_id, seed=0, **settings).learn(2000)
 model = cls(env_id, seed=0, **settings)

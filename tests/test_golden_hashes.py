@@ -63,7 +63,8 @@ def run_case(case: str) -> dict[str, Any]:
     n_envs = int(n_envs_text.removeprefix("n_envs="))
     _, class_name, yaml_name, overrides = next(method for method in METHODS if method[0] == name)
     settings = dict(yaml.safe_load((HYPERPARAMS / f"{yaml_name}.yml").read_text())[env_id])
-    settings.pop("n_timesteps", None)
+    for key in ("policy", "n_timesteps"):
+        settings.pop(key, None)
     settings.update(overrides)
     cls = getattr(sb3_ertsq, class_name)
     if n_envs == 1:

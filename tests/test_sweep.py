@@ -59,8 +59,9 @@ def test_a_sweep_writes_its_results_and_the_best_entry_reproduces_its_value(tmp_
     rows = list(csv.DictReader((tmp_path / "trials.csv").read_text().splitlines()))
     assert [row["state"] for row in rows] == ["COMPLETE"] * 3
     entry, notice = load_hyperparams(tmp_path / "qlearning.yml", "MountainCarEnv-v0")
-    assert notice is None and entry["n_timesteps"] == 40_000
-    entry.pop("n_timesteps")
+    assert notice is None and entry["n_timesteps"] == 40_000 and entry["policy"] == "TabularPolicy"
+    for key in ("n_timesteps", "policy"):
+        entry.pop(key)
     best = study.best_trial
     assert trial_value(settings, entry, best.user_attrs["seed"]) == best.value
     for plot in ("history.png", "importance.png"):

@@ -1,7 +1,8 @@
 """Hyperparameter files in rl-zoo3's format, and ``key=value`` overrides of them.
 
 ``scripts/hyperparams/<algo>.yml`` maps env ids to the constructor keyword arguments of the algorithm, plus the
-keys rl-zoo3 adds (:data:`EXTRA_KEYS`: ``n_timesteps``, ``n_envs``, ``env_kwargs``). The files hold the paper's
+keys rl-zoo3 adds (:data:`EXTRA_KEYS`: ``policy``, ``n_timesteps``, ``n_envs``, ``env_kwargs``), so that rl-zoo3 reads
+them as they are (docs/zoo.md). The files hold the paper's
 settings (Tables I and III) for the built-in envs. A scheduled ``learning_rate`` or ``exploration_rate`` is written
 as the model files write SB3's schedules, e.g. ``{schedule: LinearSchedule, start: 0.5, end: 0.05, end_fraction: 1.0}``.
 """
@@ -20,8 +21,9 @@ from sb3_ertsq.common.persistence import SCHEDULED
 from sb3_ertsq.common.schedules import schedule_from_json
 from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
 
-# Keys an rl-zoo3-style entry may hold besides constructor kwargs.
-EXTRA_KEYS = ("n_timesteps", "n_envs", "env_kwargs")
+# Keys of an rl-zoo3-style entry that are not the algorithm's hyperparameters: the policy (rl-zoo3 names it in every
+# entry; ours is always TabularPolicy, and callers pass the env first, where SB3 takes the policy), budget and envs.
+EXTRA_KEYS = ("policy", "n_timesteps", "n_envs", "env_kwargs")
 # Constructor arguments that a run sets itself (or that are not hyperparameters).
 RESERVED = frozenset({"self", "env", "tensorboard_log", "verbose", "seed", "device", "_init_setup_model"})
 HYPERPARAMS_ENV_VAR = "SB3_ERTSQ_HYPERPARAMS"
@@ -53,7 +55,7 @@ def default_hyperparams_file(algo: str) -> Path | None:
 def allowed_hyperparameters(cls: type) -> list[str]:
     """The keys a hyperparameter entry may hold for ``cls``: its constructor's kwargs plus :data:`EXTRA_KEYS`."""
     names = [name for name in inspect.signature(cls).parameters if name not in RESERVED]
-    return [*names, *EXTRA_KEYS]
+    return [*dict.fromkeys([*names, *EXTRA_KEYS])]
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
@@ -121,7 +123,8 @@ def resolve_hyperparams(cls: type, entry: dict[str, Any], overrides: dict[str, A
 def paper_hyperparams(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """The constructor kwargs of ``<algo>.yml`` for ``env_id`` (the paper's settings), updated by ``overrides``.
 
-    The rl-zoo3 keys (``n_timesteps``, ...) are left out: the result goes straight to the constructor.
+    The rl-zoo3 keys (``policy``, ``n_timesteps``, ...) are left out: the result goes straight to the constructor,
+    after the env (``ERTSQ(env_id, **settings)``).
     """
     path = default_hyperparams_file(algo)
     entry, notice = load_hyperparams(path, env_id)

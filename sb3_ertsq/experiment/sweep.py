@@ -565,7 +565,8 @@ def write_results(study: Any, settings: SweepSettings) -> None:
     if len(completed) >= 2:
         write_plots(study, output)
     best = study.best_trial
-    entry = {**(settings.fixed or {}), **best.params, "n_timesteps": settings.n_timesteps}
+    # rl-zoo3's layout: the policy first (python -m sb3_ertsq.zoo reads the file as it is)
+    entry = {"policy": "TabularPolicy", **(settings.fixed or {}), **best.params, "n_timesteps": settings.n_timesteps}
     metric = "minus the mean episode length" if settings.paper_metric else "the mean greedy return"
     header = (
         f"# Best of study {settings.name}: trial {best.number}, value {best.value:.6g}, seed {best.user_attrs.get('seed')}\n"

@@ -1,8 +1,9 @@
 # Dyna-Q on the discretized table (Algorithm 1).
-# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# The paper's settings per env in rl-zoo3's format (docs/zoo.md): policy, n_timesteps, and constructor kwargs.
 # MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
 
 MountainCarEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 300000
   learning_rate: 0.7
   gamma: 0.8
@@ -11,6 +12,7 @@ MountainCarEnv-v0:
   planning_steps: 5
 
 MazeEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 1000000
   learning_rate: 0.9
   gamma: 0.85
@@ -23,6 +25,7 @@ MazeEnv-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
 # best: trial 11 (seed 11), mean greedy return -195.6 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
+  policy: TabularPolicy
   learning_rate: 0.289721844285354
   gamma: 0.95
   exploration_rate: 0.03552801060171354
@@ -36,6 +39,7 @@ Acrobot-v1:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
 # best: trial 15 (seed 15), mean greedy return -162.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 MountainCar-v0:
+  policy: TabularPolicy
   learning_rate: 0.08466959508344044
   gamma: 0.99
   exploration_rate: 0.28484922811530466
@@ -49,6 +53,7 @@ MountainCar-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
 # best: trial 27 (seed 27), mean greedy return 319.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 CartPole-v1:
+  policy: TabularPolicy
   bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
   learning_rate: 0.0942108826406508
   gamma: 0.995

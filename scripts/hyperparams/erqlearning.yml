@@ -1,8 +1,9 @@
 # Q-learning with experience replay, ref. [18]; replacement: time | reward.
-# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# The paper's settings per env in rl-zoo3's format (docs/zoo.md): policy, n_timesteps, and constructor kwargs.
 # MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
 
 MountainCarEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 300000
   learning_rate: 0.7
   gamma: 0.8
@@ -13,6 +14,7 @@ MountainCarEnv-v0:
   replacement: time
 
 MazeEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 1000000
   learning_rate: 0.9
   gamma: 0.85
@@ -27,6 +29,7 @@ MazeEnv-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
 # best: trial 15 (seed 15), mean greedy return -325.4 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
+  policy: TabularPolicy
   learning_rate: 0.15840877126858777
   gamma: 0.85
   exploration_rate: 0.1836005006961364
@@ -42,6 +45,7 @@ Acrobot-v1:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
 # best: trial 20 (seed 20), mean greedy return -115.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 MountainCar-v0:
+  policy: TabularPolicy
   learning_rate: 0.06845332923522589
   gamma: 0.85
   exploration_rate: 0.04228085006007581
@@ -57,6 +61,7 @@ MountainCar-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
 # best: trial 8 (seed 8), mean greedy return 236.4 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 CartPole-v1:
+  policy: TabularPolicy
   bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
   learning_rate: 0.07782284326259992
   gamma: 0.9

@@ -1,8 +1,9 @@
 # ERTS-Q (Algorithms 2-4).
-# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# The paper's settings per env in rl-zoo3's format (docs/zoo.md): policy, n_timesteps, and constructor kwargs.
 # MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
 
 MountainCarEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 200000
   learning_rate: 0.7
   gamma: 0.8
@@ -17,6 +18,7 @@ MountainCarEnv-v0:
   exploration_weight: 0.3
 
 MazeEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 300000
   learning_rate: 0.9
   gamma: 0.85
@@ -35,6 +37,7 @@ MazeEnv-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
 # best: trial 24 (seed 24), mean greedy return -307.0 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
+  policy: TabularPolicy
   learning_rate: 0.058843114595702656
   gamma: 0.85
   exploration_rate: 0.029479435008819194
@@ -54,6 +57,7 @@ Acrobot-v1:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
 # best: trial 25 (seed 25), mean greedy return -144.6 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 MountainCar-v0:
+  policy: TabularPolicy
   learning_rate: 0.12371024285881485
   gamma: 0.95
   exploration_rate: 0.025841334528959547
@@ -73,6 +77,7 @@ MountainCar-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
 # best: trial 14 (seed 14), mean greedy return 358.0 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 CartPole-v1:
+  policy: TabularPolicy
   bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
   learning_rate: 0.4410766196424855
   gamma: 0.85

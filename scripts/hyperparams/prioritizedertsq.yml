@@ -1,9 +1,10 @@
 # PrioritizedERTSQ: ERTS-Q planning by prioritized sweeping (docs/prioritized-sweeping.md).
 # ERTS-Q's settings (Tables I and III) plus θ = priority_threshold; predecessors_per_cell is the default (8).
-# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# The paper's settings per env in rl-zoo3's format (docs/zoo.md): policy, n_timesteps, and constructor kwargs.
 # MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
 
 MountainCarEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 200000
   learning_rate: 0.7
   gamma: 0.8
@@ -19,6 +20,7 @@ MountainCarEnv-v0:
   priority_threshold: 0.0001
 
 MazeEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 300000
   learning_rate: 0.9
   gamma: 0.85

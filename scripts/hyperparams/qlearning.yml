@@ -1,8 +1,9 @@
 # Plain tabular Q-learning (eq. 3).
-# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# The paper's settings per env in rl-zoo3's format (docs/zoo.md): policy, n_timesteps, and constructor kwargs.
 # MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
 
 MountainCarEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 300000
   learning_rate: 0.7
   gamma: 0.8
@@ -10,6 +11,7 @@ MountainCarEnv-v0:
   bins: [40, 40]
 
 MazeEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 2000000
   learning_rate: 0.9
   gamma: 0.85
@@ -21,6 +23,7 @@ MazeEnv-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
 # best: trial 8 (seed 8), mean greedy return -227.8 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
+  policy: TabularPolicy
   learning_rate: 0.0899517634094012
   gamma: 0.99
   exploration_rate: 0.20068010892789756
@@ -33,6 +36,7 @@ Acrobot-v1:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
 # best: trial 8 (seed 8), mean greedy return -154.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 MountainCar-v0:
+  policy: TabularPolicy
   learning_rate: 0.0899517634094012
   gamma: 0.99
   exploration_rate: 0.20068010892789756
@@ -45,6 +49,7 @@ MountainCar-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
 # best: trial 8 (seed 8), mean greedy return 369.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 CartPole-v1:
+  policy: TabularPolicy
   bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
   learning_rate: 0.4470353586057446
   gamma: 0.99

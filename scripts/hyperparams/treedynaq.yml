@@ -1,8 +1,9 @@
 # Tree-based Dyna-Q, ref. [27]: the tree model with uniformly random planning actions.
-# The paper's settings per env, rl-zoo3 style: keys are constructor kwargs, plus n_timesteps.
+# The paper's settings per env in rl-zoo3's format (docs/zoo.md): policy, n_timesteps, and constructor kwargs.
 # MountainCarEnv-v0: Table I; MazeEnv-v0: Table III. bins: the Q grid of discrete(.) (docs/paper-notes.md).
 
 MountainCarEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 200000
   learning_rate: 0.7
   gamma: 0.8
@@ -16,6 +17,7 @@ MountainCarEnv-v0:
   reward_variance_threshold: 0.01
 
 MazeEnv-v0:
+  policy: TabularPolicy
   n_timesteps: 500000
   learning_rate: 0.9
   gamma: 0.85
@@ -33,6 +35,7 @@ MazeEnv-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
 # best: trial 25 (seed 25), mean greedy return -342.6 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
+  policy: TabularPolicy
   learning_rate: 0.06857519532808334
   gamma: 0.9
   exploration_rate: 0.032086864842320165
@@ -50,6 +53,7 @@ Acrobot-v1:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
 # best: trial 4 (seed 4), mean greedy return -119.0 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 MountainCar-v0:
+  policy: TabularPolicy
   learning_rate: 0.09814605927478444
   gamma: 0.9
   exploration_rate: 0.02228563812562066
@@ -67,6 +71,7 @@ MountainCar-v0:
 # (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
 # best: trial 2 (seed 2), mean greedy return 329.4 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 CartPole-v1:
+  policy: TabularPolicy
   bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
   learning_rate: 0.6420096830580372
   gamma: 0.9
