@@ -203,13 +203,18 @@ def learn_case(
     return Case(key, label, env_id, "learn", steps, prepare, run, note)
 
 
+def discrete_size(space: Any) -> int:
+    """The number of actions of a Discrete space (SB3 types a VecEnv's action space as any Space)."""
+    return int(space.n)
+
+
 def step_transitions_case(env_id: str, steps: int) -> Case:
     """The native VecEnv's fast path as the learning loop calls it: ``step_transitions(actions)`` per step."""
 
     def run(n_steps: int) -> tuple[Timing, dict[str, float]]:
         venv = NATIVE_VEC_ENVS[env_id](n_envs=1, seed=SEED)
         venv.reset()
-        elapsed = timed_loop(venv.step_transitions, action_pool(int(venv.action_space.n), (1,)), n_steps)
+        elapsed = timed_loop(venv.step_transitions, action_pool(discrete_size(venv.action_space), (1,)), n_steps)
         venv.close()
         return elapsed, {}
 
@@ -224,7 +229,7 @@ def vec_step_case(env_id: str, steps: int) -> Case:
     def run(n_steps: int) -> tuple[Timing, dict[str, float]]:
         venv = NATIVE_VEC_ENVS[env_id](n_envs=1, seed=SEED)
         venv.reset()
-        elapsed = timed_loop(venv.step, action_pool(int(venv.action_space.n), (1,)), n_steps)
+        elapsed = timed_loop(venv.step, action_pool(discrete_size(venv.action_space), (1,)), n_steps)
         venv.close()
         return elapsed, {}
 
