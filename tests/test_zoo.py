@@ -193,6 +193,14 @@ def test_a_key_the_algorithm_does_not_take_is_named(tmp_path: Path) -> None:
         main(["train", "--algo", "dynaq", "--env", "CartPole-v1", "--conf-file", str(conf)])
 
 
+def test_continue_training_needs_the_policy_key(tmp_path: Path) -> None:
+    """rl-zoo3's -i deletes the entry's policy (a KeyError without one): refused up front, naming the key."""
+    conf = tmp_path / "mine.yml"
+    conf.write_text("MazeEnv-v0:\n  n_timesteps: 100\n")
+    with pytest.raises(SystemExit, match=r"-i \(continue training\) needs policy: TabularPolicy in the entry of MazeEnv-v0"):
+        main(["train", "--algo", "qlearning", "--env", MAZE, "--conf-file", str(conf), "-i", str(tmp_path / "model.zip")])
+
+
 def test_unknown_script_and_help(capsys) -> None:
     """No script prints the usage; an unknown one is refused naming the four."""
     main([])

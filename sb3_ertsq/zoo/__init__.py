@@ -32,7 +32,8 @@ from sb3_ertsq.experiment.sweep import SAMPLE_PARAMS
 
 # rl-zoo3's scripts that main() hands over to (rl_zoo3/cli.py's names)
 SCRIPTS = ("train", "enjoy", "plot_train", "all_plots")
-# Keys of an rl-zoo3 entry that rl-zoo3 takes out before the rest goes to the constructor (exp_manager.py).
+# Keys of an rl-zoo3 entry besides the constructor's kwargs: rl-zoo3 takes them out before the rest goes to the
+# constructor (exp_manager.py), except policy, which it passes on (and deletes for -i).
 ZOO_KEYS = (
     "policy",
     "n_timesteps",
