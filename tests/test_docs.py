@@ -1,9 +1,9 @@
 """The documentation site: it builds with warnings as errors, its links resolve offline, and its examples run.
 
-Every ```python block of a page runs (the page's blocks in order, in one fresh interpreter, in an empty folder);
-every ```bash block runs as one script per page, except the lines of ``NOT_RUN`` (each with the test that covers
-it instead) and with the budgets of ``SMALLER_BUDGETS``. The README's examples are held to the same rule.
-Pseudo-code is fenced as ```text, never as ```python.
+Every ```python and ```bash block of a page runs, in the page's order, in one folder per page (so a page's
+``train`` is there for its ``enjoy``), except the bash lines of ``NOT_RUN`` (each with the test that covers it
+instead) and with the budgets of ``SMALLER_BUDGETS``; a ```yaml block headed ``# <name>.yml`` is written to that
+file first. The README's examples are held to the same rule. Pseudo-code is fenced as ```text, never as ```python.
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ README = ROOT / "README.md"
 
 # Lines of ```bash blocks that this test does not run, by their start, and why.
 NOT_RUN = {
-    "make train": "the README's main job; `.ci/run` runs `make install`, and `sb3-ertsq train ...` (what it runs) runs here",
     "make test": "the test command CI itself runs",
     "make docs": "test_site_builds_without_warnings builds the site as `make docs` does",
     "pip install": "CI installs the project and its extras from pyproject.toml (`make install`)",
@@ -37,6 +36,8 @@ NOT_RUN = {
     "python benchmarks/bench_speed.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
     "python benchmarks/bench_gym_envs.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
 }
+# Make targets that run as their recipes (read from the Makefile), the installation they depend on being CI's own.
+MAKE_RECIPES = ("make train",)
 # The same commands with smaller budgets: what they do is unchanged, only how long.
 SMALLER_BUDGETS = {
     "--n-trials 20": "--n-trials 2",
@@ -46,20 +47,23 @@ SMALLER_BUDGETS = {
 FENCE = re.compile(r"^(\s*)```(\w*)\s*$")
 
 
-def code_blocks(path: Path, language: str) -> list[str]:
-    """The bodies of the page's top-level fenced blocks of ``language`` (a fence's info string is its language)."""
+def fenced_blocks(path: Path) -> list[tuple[str, str]]:
+    """(language, body) of the page's fenced blocks, in order (a fence's info string is its language)."""
     blocks, body, current, indent = [], [], None, ""
     for line in path.read_text(encoding="utf-8").splitlines():
         match = FENCE.match(line)
         if current is None and match and match.group(2):
             current, indent, body = match.group(2), match.group(1), []
         elif current is not None and match and not match.group(2):
-            if current == language:
-                blocks.append("\n".join(body))
+            blocks.append((current, "\n".join(body)))
             current = None
         elif current is not None:
             body.append(line[len(indent) :] if line.startswith(indent) else line)
     return blocks
+
+
+def code_blocks(path: Path, language: str) -> list[str]:
+    return [body for lang, body in fenced_blocks(path) if lang == language]
 
 
 def pages_with(language: str) -> list[Path]:
@@ -172,24 +176,28 @@ def _example_env() -> dict[str, str]:
     return env
 
 
-@pytest.mark.timeout(600)
-@pytest.mark.parametrize("page", pages_with("python"), ids=page_id)
-def test_python_examples_run(page: Path, tmp_path: Path) -> None:
-    """The page's ```python blocks run, in order, as one script in an empty folder."""
-    script = tmp_path / "examples.py"
-    script.write_text("\n\n".join(code_blocks(page, "python")), encoding="utf-8")
-    result = subprocess.run(
-        [sys.executable, str(script)], cwd=tmp_path, env=_example_env(), capture_output=True, text=True, timeout=580
-    )
-    assert result.returncode == 0, f"{page_id(page)}'s examples fail:\n{result.stdout[-2000:]}\n{result.stderr[-4000:]}"
+def make_recipe(target: str) -> list[str]:
+    """The commands of a Makefile target's recipe, ``$(BIN)`` being the virtual environment's bin folder."""
+    lines = (ROOT / "Makefile").read_text(encoding="utf-8").splitlines()
+    start = next(k for k, line in enumerate(lines) if re.match(rf"{target}\s*:", line))
+    recipe = []
+    for line in lines[start + 1 :]:
+        if not line.startswith("\t"):
+            break
+        recipe.append(line.strip().replace("$(BIN)", ".venv/bin"))
+    assert recipe, f"the Makefile's {target} has no recipe"
+    return recipe
 
 
 def runnable_script(blocks: list[str]) -> tuple[str, list[str]]:
-    """The blocks as one bash script: NOT_RUN lines left out (returned), SMALLER_BUDGETS applied."""
+    """The blocks as one bash script: NOT_RUN lines left out (returned), MAKE_RECIPES expanded, SMALLER_BUDGETS applied."""
     lines, skipped = ["set -euo pipefail"], []
     for block in blocks:
         for line in block.splitlines():
             command = line.strip()
+            if command in MAKE_RECIPES:
+                lines.extend(make_recipe(command.removeprefix("make ")))
+                continue
             if any(command.startswith(prefix) for prefix in NOT_RUN):
                 skipped.append(command)
                 continue
@@ -206,18 +214,43 @@ def test_not_run_lines_are_all_still_in_the_docs() -> None:
         assert any(line.startswith(prefix) for line in skipped), f"NOT_RUN has {prefix!r}, which no page shows"
 
 
+def example_steps(page: Path) -> list[tuple[str, str]]:
+    """The page's examples as steps in the page's order: ("python", script) for each run of consecutive python blocks,
+    ("bash", script) for each bash block, ("file", name + body) for each YAML block headed ``# <name>.yml``."""
+    steps: list[tuple[str, str]] = []
+    for language, body in fenced_blocks(page):
+        if language == "python" and steps and steps[-1][0] == "python":
+            steps[-1] = ("python", steps[-1][1] + "\n\n" + body)
+        elif language == "python":
+            steps.append(("python", body))
+        elif language == "bash":
+            steps.append(("bash", runnable_script([body])[0]))
+        elif language == "yaml" and re.match(r"# [\w.-]+\.ya?ml\n", body + "\n"):
+            steps.append(("file", body))
+    return steps
+
+
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("page", pages_with("bash"), ids=page_id)
-def test_shell_examples_run(page: Path, tmp_path: Path) -> None:
-    """The page's ```bash blocks run, in order, as one script in a folder holding the repository's scripts."""
-    script, _ = runnable_script(code_blocks(page, "bash"))
+@pytest.mark.parametrize(
+    "page", [p for p in [README, *PAGES] if code_blocks(p, "python") or code_blocks(p, "bash")], ids=page_id
+)
+def test_examples_run(page: Path, tmp_path: Path) -> None:
+    """The page's python and bash blocks run in the page's order, in one folder that holds only the repository's
+    scripts, benchmarks, notebooks and virtual environment (consecutive python blocks as one script; YAML files it
+    names written first)."""
     for folder in ("scripts", "benchmarks", "notebooks"):
         (tmp_path / folder).symlink_to(ROOT / folder)
+    (tmp_path / ".venv").symlink_to(Path(sys.executable).parent.parent)  # the README's `.venv/bin/sb3-ertsq ...`
     (tmp_path / "docs" / "img").mkdir(parents=True)
-    (tmp_path / "examples.sh").write_text(script, encoding="utf-8")
-    result = subprocess.run(
-        ["bash", "examples.sh"], cwd=tmp_path, env=_example_env(), capture_output=True, text=True, timeout=880
-    )
-    assert result.returncode == 0, (
-        f"{page_id(page)}'s shell examples fail:\n{script}\n{result.stdout[-3000:]}\n{result.stderr[-4000:]}"
-    )
+    for k, (kind, text) in enumerate(example_steps(page)):
+        if kind == "file":
+            name = text.splitlines()[0].removeprefix("# ").strip()
+            (tmp_path / name).write_text(text + "\n", encoding="utf-8")
+            continue
+        script = tmp_path / f"step{k}.{'py' if kind == 'python' else 'sh'}"
+        script.write_text(text, encoding="utf-8")
+        command = [sys.executable if kind == "python" else "bash", script.name]
+        result = subprocess.run(command, cwd=tmp_path, env=_example_env(), capture_output=True, text=True, timeout=880)
+        assert result.returncode == 0, (
+            f"{page_id(page)}: example {k} ({kind}) fails:\n{text}\n{result.stdout[-3000:]}\n{result.stderr[-4000:]}"
+        )

@@ -29,7 +29,7 @@ import sb3_ertsq  # noqa: E402
 from sb3_ertsq import ERTSQ, QLearning  # noqa: E402
 from sb3_ertsq.experiment.registry import ALGORITHMS  # noqa: E402
 from sb3_ertsq.experiment.sweep import sampled_names  # noqa: E402
-from sb3_ertsq.zoo import check_entry, main  # noqa: E402
+from sb3_ertsq.zoo import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MAZE = "MazeEnv-v0"
@@ -235,17 +235,3 @@ def test_params_override_the_entry_and_take_a_lin_schedule(tmp_path: Path) -> No
           "--verbose", "0", "-params", "planning_steps:5", "learning_rate:'lin_0.9'"])  # fmt: skip
     model = sb3_ertsq.DynaQ.load(run_dir(tmp_path, "dynaq", MAZE) / f"{MAZE}.zip")
     assert model.planning_steps == 5 and model.learning_rate(1.0) == pytest.approx(0.9)
-
-
-def test_the_docs_python_and_yaml_run(trained: Path, monkeypatch, capsys) -> None:
-    """docs/zoo.md's Python block runs (beside the trained logs/) and its YAML entry passes the conf-file checks."""
-    text = (ROOT / "docs" / "zoo.md").read_text()
-    blocks = {kind: [block.split("\n", 1)[1] for block in text.split("```" + kind)[1:]] for kind in ("python", "yaml")}
-    monkeypatch.chdir(trained.parent)
-    for block in blocks["python"]:
-        exec(compile(block.split("```")[0], "docs/zoo.md", "exec"), {})
-    assert "Loading latest experiment, id=1" in capsys.readouterr().out
-    [conf] = blocks["yaml"]
-    path = trained.parent / "ertsq_cartpole.yml"
-    path.write_text(conf.split("```")[0])
-    check_entry(path, "ertsq", "CartPole-v1")

@@ -100,7 +100,7 @@ def check_entry(path: Path, algo: str, env_id: str, continue_training: bool = Fa
     """Refuse, naming what is wrong, a YAML conf file that rl-zoo3 would fail on with ``algo`` on ``env_id``.
 
     The file must map env ids to entries and hold ``env_id`` or ``default`` (what rl-zoo3 looks for); the entry may hold
-    the constructor's kwargs and rl-zoo3's own keys (:data:`ZOO_KEYS`); ``-i`` (continue training) needs ``policy``,
+    the constructor's kwargs and rl-zoo3's own keys (``ZOO_KEYS``); ``-i`` (continue training) needs ``policy``,
     which rl-zoo3 deletes before loading.
     """
     try:
