@@ -73,6 +73,21 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     return overrides
 
 
+def read_hyperparams_file(path: Path) -> dict[str, Any]:
+    """The mapping of env ids to entries that ``path`` holds (an empty file holds none); ExperimentError otherwise."""
+    try:
+        content = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ExperimentError(f"cannot read the hyperparameter file {path}: {error}") from error
+    except yaml.YAMLError as error:
+        raise ExperimentError(f"{path} is not valid YAML: {error}") from error
+    if content is None:
+        return {}
+    if not isinstance(content, dict):
+        raise ExperimentError(f"{path} must map env ids to hyperparameters, got {type(content).__name__}")
+    return content
+
+
 def load_hyperparams(path: Path | None, env_id: str) -> tuple[dict[str, Any], str | None]:
     """The YAML entry of ``env_id`` in ``path`` and a notice when there is none (the library defaults apply).
 
@@ -82,16 +97,7 @@ def load_hyperparams(path: Path | None, env_id: str) -> tuple[dict[str, Any], st
     """
     if path is None:
         return {}, "no hyperparameter file found; using the library defaults"
-    try:
-        content = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise ExperimentError(f"cannot read the hyperparameter file {path}: {error}") from error
-    except yaml.YAMLError as error:
-        raise ExperimentError(f"{path} is not valid YAML: {error}") from error
-    if content is None:
-        content = {}
-    if not isinstance(content, dict):
-        raise ExperimentError(f"{path} must map env ids to hyperparameters, got {type(content).__name__}")
+    content = read_hyperparams_file(path)
     if env_id not in content:
         known = ", ".join(map(str, content)) or "none"
         return {}, f"{path} has no entry for {env_id} (it has: {known}); using the library defaults"

@@ -24,9 +24,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from sb3_ertsq.experiment.hyperparams import allowed_hyperparameters, default_hyperparams_file
+from sb3_ertsq.experiment.hyperparams import allowed_hyperparameters, default_hyperparams_file, read_hyperparams_file
 from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 from sb3_ertsq.experiment.sweep import SAMPLE_PARAMS
 
@@ -103,14 +101,7 @@ def check_entry(path: Path, algo: str, env_id: str, continue_training: bool = Fa
     the constructor's kwargs and rl-zoo3's own keys (``ZOO_KEYS``); ``-i`` (continue training) needs ``policy``,
     which rl-zoo3 deletes before loading.
     """
-    try:
-        content = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise ExperimentError(f"cannot read the conf file {path}: {error}") from error
-    except yaml.YAMLError as error:
-        raise ExperimentError(f"{path} is not valid YAML: {error}") from error
-    if not isinstance(content, dict):
-        raise ExperimentError(f"{path} must map env ids to hyperparameters, got {type(content).__name__}")
+    content = read_hyperparams_file(path)
     key = env_id if env_id in content else "default" if "default" in content else None
     if key is None:
         known = ", ".join(map(str, content)) or "none"
