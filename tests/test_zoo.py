@@ -31,6 +31,9 @@ from sb3_ertsq.experiment.registry import ALGORITHMS  # noqa: E402
 from sb3_ertsq.experiment.sweep import sampled_names  # noqa: E402
 from sb3_ertsq.zoo import main  # noqa: E402
 
+# In-process runs see gymnasium as rl-zoo3's scripts do; the other tests of the worker, unpatched (tests/conftest.py).
+pytestmark = pytest.mark.usefixtures("rl_zoo3_time_limit")
+
 ROOT = Path(__file__).resolve().parents[1]
 MAZE = "MazeEnv-v0"
 STEPS = 3000
