@@ -50,7 +50,7 @@ docs: $(VENV)/.installed
 bench: install
 	$(BIN)/python benchmarks/bench_speed.py
 
-# numba's compiled kernels live in ~/.cache/sb3_ertsq/numba/<hash of the sources> (sb3_ertsq/common/numba_cache.py):
+# numba's compiled kernels live in ~/.cache/sb3_ertsq/numba/<hash of the sources> (sb3_ertsq/core/numba_cache.py):
 # an edit never runs stale code, so nothing needs clearing by hand (`make install` compiles the edited sources again).
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache docs/_build

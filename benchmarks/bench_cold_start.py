@@ -1,7 +1,7 @@
 """Cold start: how long the first ``import sb3_ertsq`` and the first ``learn()`` take, with and without compiled kernels.
 
 The package's kernels are compiled by numba on first use and cached in a folder keyed by the package's sources
-(``sb3_ertsq/common/numba_cache.py``): the first run after installing or editing the package compiles (cold), later
+(``sb3_ertsq/core/numba_cache.py``): the first run after installing or editing the package compiles (cold), later
 runs load the compiled code (warm). Each case runs in a fresh Python process: ``import sb3_ertsq``, build the
 algorithm on ``MountainCarEnv-v0`` and ``learn(1000)``; cold runs get an empty cache folder of their own. The
 "after compile" column is a fresh process after ``sb3-ertsq compile`` (what ``make install`` runs) filled an empty

@@ -32,9 +32,9 @@ import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 from sb3_ertsq import ERTSQ, QLearning
-from sb3_ertsq.common.env_util import make_dummy_vec_env
 from sb3_ertsq.experiment.provenance import machine, versions
 from sb3_ertsq.experiment.report import update_section
+from sb3_ertsq.vec_env.env_util import make_dummy_vec_env
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 0

@@ -1,4 +1,4 @@
-"""Per-call costs behind the kernel convention (``sb3_ertsq/common/kernel_arrays.py``) and the tree's kernels.
+"""Per-call costs behind the kernel convention (``sb3_ertsq/core/structs.py``) and the tree's kernels.
 
 - Entering a step kernel: every algorithm's compiled step, bound to its real arrays (one StructRef) by ``bind_kernel``
   (the exact signature's entry point), against the same call through numba's dispatcher (type dispatch per call).
@@ -26,10 +26,12 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY
-from sb3_ertsq.common.rng import seed_state
-from sb3_ertsq.common.state_memory import StateMemory, state_memory_record
-from sb3_ertsq.common.tree_kernels import (
+from sb3_ertsq.core.rng import seed_state
+from sb3_ertsq.experiment import ALGORITHMS, paper_hyperparams
+from sb3_ertsq.experiment.provenance import git_commit, machine
+from sb3_ertsq.experiment.report import update_section
+from sb3_ertsq.models.state_memory import StateMemory, state_memory_record
+from sb3_ertsq.models.tree.kernels import (
     tree_add_sample,
     tree_insert,
     tree_lookup,
@@ -37,11 +39,9 @@ from sb3_ertsq.common.tree_kernels import (
     tree_split_key,
     tree_try_split,
 )
-from sb3_ertsq.common.tree_model import TreeModel
-from sb3_ertsq.envs import MountainCarVecEnv
-from sb3_ertsq.experiment import ALGORITHMS, paper_hyperparams
-from sb3_ertsq.experiment.provenance import git_commit, machine
-from sb3_ertsq.experiment.report import update_section
+from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
+from sb3_ertsq.vec_env.native import MountainCarVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"

@@ -5,7 +5,7 @@ Speed: for each case, one warm model per mode (its planner process started and i
 of the modes rotating each round. Reported: the median steps/s, each mode's ratio to inline (of the medians, and the
 range of the per-round ratios), the planning updates per real step achieved, and the learner's share of time spent
 waiting for the planner. Cases: the maze with T = 15 and the mountain car with T = 5 on the native VecEnv (the
-paper's settings, ``scripts/hyperparams/ertsq.yml``), and the mountain car through ``gym.make`` and SB3's
+paper's settings, ``sb3_ertsq/hyperparams/ertsq.yml``), and the mountain car through ``gym.make`` and SB3's
 ``DummyVecEnv`` (~20 µs a step: a user's Python env).
 
 Sample efficiency: the paper's protocol (``--protocol-rounds`` rounds, default 40) for inline and async on both envs:
@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 
 from sb3_ertsq import ERTSQ
-from sb3_ertsq.common.env_util import make_dummy_vec_env
 from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, load_hyperparams
 from sb3_ertsq.experiment.protocol import bootstrap_episodes_to_threshold, run_round
 from sb3_ertsq.experiment.provenance import machine
 from sb3_ertsq.experiment.registry import PAPER_PROTOCOL
 from sb3_ertsq.experiment.report import update_section
+from sb3_ertsq.vec_env.env_util import make_dummy_vec_env
 
 ROOT = Path(__file__).resolve().parents[1]
 MODES = ("inline", "lockstep", "async")
@@ -44,7 +44,7 @@ CASES = (
 
 
 def settings(env_id: str) -> dict[str, Any]:
-    entry, _ = load_hyperparams(ROOT / "scripts" / "hyperparams" / "ertsq.yml", env_id)
+    entry, _ = load_hyperparams(ROOT / "sb3_ertsq" / "hyperparams" / "ertsq.yml", env_id)
     entry = dict(entry)
     for key in EXTRA_KEYS:
         entry.pop(key, None)

@@ -4,7 +4,7 @@ Everything is measured in one run, side by side: each case is timed ``--repeats`
 round-robin (the order rotated each round), and the report gives medians, min-max, and ratios of medians. Cases:
 
 - ``learn()`` of every tabular algorithm on ``MountainCarEnv-v0`` and ``MazeEnv-v0`` (the env id: the native
-  VecEnv), the paper's settings from ``scripts/hyperparams/*.yml``, with a real SB3 callback list on every step;
+  VecEnv), the paper's settings from ``sb3_ertsq/hyperparams/*.yml``, with a real SB3 callback list on every step;
   ``QLearning`` also through a ``gym.make`` env (the ``DummyVecEnv`` path); ``ERQLearning`` and ``DynaQ`` at
   N = 5 and N = 15; ``TreeDynaQ``, ``ERTSQ`` and ``PrioritizedERTSQ`` from a fresh model (their speed depends on the
   tree's size);
@@ -48,12 +48,12 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 import sb3_ertsq
-from sb3_ertsq.common.env_util import make_dummy_vec_env
-from sb3_ertsq.envs.native import NATIVE_VEC_ENVS
 from sb3_ertsq.experiment import paper_hyperparams
 from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
 from sb3_ertsq.experiment.provenance import cpu_name, git_commit
 from sb3_ertsq.experiment.report import update_section
+from sb3_ertsq.vec_env.env_util import make_dummy_vec_env
+from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
@@ -612,7 +612,7 @@ def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, 
         f"{WARMUP_STEPS:,} steps, so numba has compiled or loaded every kernel; torch has run DQN's network once), then "
         f"timed {args.repeats} times, the cases interleaved round-robin with the order rotated by one each round, so "
         "that a slow spell of the machine hits every case alike; the table gives the median and the range. Each "
-        "`learn()` repetition builds a fresh model (seed 0, settings from `scripts/hyperparams/<algo>.yml`; the tree "
+        "`learn()` repetition builds a fresh model (seed 0, settings from `sb3_ertsq/hyperparams/<algo>.yml`; the tree "
         "methods' speed depends on the tree's size, so they always start from an empty tree) and times only the "
         "`learn(n)` call, with `CallbackList([CheckpointCallback(save_freq=10**9), a counting BaseCallback])` on every "
         "step (the benchmark checks it was called n times). An env id selects the native VecEnv; a `gym.make` env "

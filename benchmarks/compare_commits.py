@@ -49,12 +49,13 @@ print(json.dumps({"steps_per_s": steps / (time.perf_counter() - start), "package
 
 
 def checkout(commit: str, folder: Path) -> Path:
-    """A worktree of ``commit``, laid out so that ``import sb3_ertsq`` from it finds its own envs."""
+    """A worktree of ``commit``, laid out so that ``import sb3_ertsq`` from it finds its own envs (commits before the
+    single layout kept them in a top-level ``envs/`` folder mapped into the package)."""
     subprocess.run(
         ["git", "-C", str(ROOT), "worktree", "add", "--detach", "-f", str(folder), commit], check=True, capture_output=True
     )
     envs = folder / "sb3_ertsq" / "envs"
-    if not envs.exists():
+    if not envs.exists() and not envs.is_symlink():
         envs.symlink_to(folder / "envs", target_is_directory=True)
     return folder
 
@@ -62,7 +63,12 @@ def checkout(commit: str, folder: Path) -> Path:
 def probe(tree: Path, case: tuple[str, str, str, int], cache: Path) -> float:
     cls_name, env_id, yaml_name, steps = case
     env = {**os.environ, "PYTHONPATH": str(tree), "SB3_ERTSQ_CACHE_DIR": str(cache)}
-    yaml_path = tree / "scripts" / "hyperparams" / f"{yaml_name}.yml"
+    # the package's own folder, or scripts/hyperparams in commits before the single layout
+    yaml_path = next(
+        folder / f"{yaml_name}.yml"
+        for folder in (tree / "sb3_ertsq" / "hyperparams", tree / "scripts" / "hyperparams")
+        if (folder / f"{yaml_name}.yml").exists()
+    )
     result = subprocess.run(
         [sys.executable, "-c", PROBE, cls_name, env_id, str(yaml_path), str(steps)],
         cwd=tree,

@@ -1,9 +1,9 @@
 """The ``sb3-ertsq`` command: ``sb3-ertsq train --algo ertsq --env MazeEnv-v0 --tensorboard-log runs``, and
-``sb3-ertsq compile``, which compiles the kernels ahead of time (:mod:`sb3_ertsq.common.precompile`).
+``sb3-ertsq compile``, which compiles the kernels ahead of time (:mod:`sb3_ertsq.precompile`).
 
 CleanRL-style: the arguments are one typed dataclass (:class:`TrainArgs`) whose fields carry their help text, runs are
 named ``f"{env_id}__{algo}__{seed}__{int(time.time())}"`` and the run's full configuration is saved beside the model
-(``<save-path>.config.yml``). Hyperparameters come from rl-zoo3-style YAML files (``scripts/hyperparams/<algo>.yml``:
+(``<save-path>.config.yml``). Hyperparameters come from rl-zoo3-style YAML files (``sb3_ertsq/hyperparams/<algo>.yml``:
 one mapping per env id of constructor keyword arguments plus ``n_timesteps``), overridden with ``-p key=value``.
 ``scripts/train.py`` runs the same code.
 """
@@ -35,9 +35,9 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from sb3_ertsq.callbacks import EpisodesToThresholdCallback, ModelCheckpointCallback, algorithm_hyperparameters
-from sb3_ertsq.common.default_callbacks import DefaultLoggingCallbacks
-from sb3_ertsq.common.files import atomic_write
-from sb3_ertsq.common.validation import check_int
+from sb3_ertsq.callbacks.defaults import DefaultLoggingCallbacks
+from sb3_ertsq.core.files import atomic_write
+from sb3_ertsq.core.validation import check_int
 from sb3_ertsq.experiment.hyperparams import (
     default_hyperparams_file,
     load_hyperparams,
@@ -48,7 +48,7 @@ from sb3_ertsq.experiment.provenance import versions
 from sb3_ertsq.experiment.registry import ALGORITHMS, PAPER_THRESHOLDS, ExperimentError, algorithm_class
 
 TRAIN_DESCRIPTION = (
-    "Train an algorithm on an env with the hyperparameters of scripts/hyperparams/<algo>.yml; save the model and its "
+    "Train an algorithm on an env with the hyperparameters of sb3_ertsq/hyperparams/<algo>.yml; save the model and its "
     "configuration. What is logged to TensorBoard: docs/tensorboard.md."
 )
 
@@ -73,7 +73,7 @@ class TrainArgs:
 
     algo: str = _arg(help=f"the algorithm: {', '.join(ALGORITHMS)}", choices=list(ALGORITHMS))
     env: str = _arg(help="a registered env id (the built-in MazeEnv-v0, MountainCarEnv-v0, or gymnasium's)")
-    hyperparams: str | None = _arg(None, "the rl-zoo3-style YAML file (default: scripts/hyperparams/<algo>.yml)")
+    hyperparams: str | None = _arg(None, "the rl-zoo3-style YAML file (default: sb3_ertsq/hyperparams/<algo>.yml)")
     params: list[str] | None = dataclasses.field(
         default=None,
         metadata={
@@ -369,7 +369,7 @@ def make_training_env(
     :param hyperparams: the algorithm's keyword arguments (for the grid)
     :param env_kwargs: keyword arguments of ``gym.make``
     """
-    from sb3_ertsq.envs import NATIVE_VEC_ENVS
+    from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
     check_env_id(env_id)
     if n_envs < 1:
@@ -377,7 +377,7 @@ def make_training_env(
     if n_envs == 1 and not env_kwargs:
         return env_id
     if not env_kwargs and env_id in NATIVE_VEC_ENVS:
-        from sb3_ertsq.common.env_util import resolve_grid
+        from sb3_ertsq.vec_env.env_util import resolve_grid
 
         single = gym.make(env_id)
         try:
@@ -396,8 +396,8 @@ def make_eval_env(model: Any, env_id: str, seed: int, env_kwargs: dict[str, Any]
     :param seed: the evaluation env's seed
     :param env_kwargs: keyword arguments of ``gym.make``
     """
-    from sb3_ertsq.common.env_util import make_discretized_vec_env
-    from sb3_ertsq.envs import NATIVE_VEC_ENVS
+    from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
+    from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
     wrapped = isinstance(model.get_env(), VecEnvWrapper)
     native = env_id in NATIVE_VEC_ENVS and not env_kwargs
@@ -722,7 +722,7 @@ def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, c
 
 
 def _run_compile(namespace: argparse.Namespace) -> int:
-    from sb3_ertsq.common.precompile import precompile
+    from sb3_ertsq.precompile import precompile
 
     try:
         precompile(namespace.algo, gym_env=namespace.gym_env, log=lambda line: print(line, flush=True))

@@ -1,7 +1,7 @@
 """The five algorithms on gymnasium's classic control, variant by variant, at SB3 DQN's budgets and multiples of them.
 
 Each *variant* is a named set of constructor settings per algorithm (the library defaults, the defaults before a
-change, one extension switched on, the tuned entries of ``scripts/hyperparams/*.yml``, ...). Every (variant,
+change, one extension switched on, the tuned entries of ``sb3_ertsq/hyperparams/*.yml``, ...). Every (variant,
 algorithm, env) learns from ``--seeds`` seeds up to each checkpoint (multiples of the env's budget: the steps at
 which rl-zoo3's tuned SB3 DQN reaches its score, MountainCar-v0 -100.8 at 120k steps, Acrobot-v1 -76.6 at 100k,
 CartPole-v1 500 at 50k) and is evaluated greedily there for ``--eval-episodes`` episodes on an env seeded apart from
@@ -82,13 +82,13 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "max-leaves-16k": {algo: {"max_leaves": 16_384} for algo in TREE},
     "bins-6": _all({"bins": 6}),
     "bins-6-planning-0": {algo: {"bins": 6, "planning_steps": 0} for algo in TREE},
-    # the entries of scripts/hyperparams/<algo>.yml for the env (scripts/tune_classic_control.py); DQN: rl-zoo3's
+    # the entries of sb3_ertsq/hyperparams/<algo>.yml for the env (scripts/tune_classic_control.py); DQN: rl-zoo3's
     "tuned": {algo: {} for algo in (*ALGOS, DQN)},
 }
 
 
 def tuned_settings(algo: str, env_id: str) -> dict[str, Any]:
-    """The constructor arguments of ``scripts/hyperparams/<algo>.yml`` for ``env_id`` (DQN: rl-zoo3's)."""
+    """The constructor arguments of ``sb3_ertsq/hyperparams/<algo>.yml`` for ``env_id`` (DQN: rl-zoo3's)."""
     if algo == DQN:
         return copy.deepcopy(RL_ZOO3_DQN[env_id])  # SB3 may keep and change policy_kwargs
     path = default_hyperparams_file(algo)

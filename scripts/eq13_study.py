@@ -1,6 +1,6 @@
 """Does eq. 13 matter? ERTS-Q under each reading of eq. 13 against tree-based Dyna-Q, and every method on three grids.
 
-Part ``readings``: ERTSQ with the paper's settings (Tables I and III, ``scripts/hyperparams/ertsq.yml``) and one
+Part ``readings``: ERTSQ with the paper's settings (Tables I and III, ``sb3_ertsq/hyperparams/ertsq.yml``) and one
 reading of eq. 13 changed at a time (``ERTSQ(delta_q=..., planning_counts=..., exploration_log=...,
 delta_q_scale=...)``, λ over eq. 13's range [0, 0.5) and Table III's 0.9, ν over [0, 1)), beside TreeDynaQ (the same
 tree with uniformly random planning actions: the only difference is eq. 13), on both envs, with the paper's

@@ -2,7 +2,7 @@
 
 Reports, per method, the episode at which the round-averaged episode length first falls to the threshold (the paper's
 figure of merit in Figs. 9 and 12), with a 95% bootstrap interval over rounds, plus the tree's average leaf count for
-the tree methods (Tables II and IV). Settings come from ``scripts/hyperparams/<algo>.yml``.
+the tree methods (Tables II and IV). Settings come from ``sb3_ertsq/hyperparams/<algo>.yml``.
 
     python scripts/learning_curves.py --env MountainCarEnv-v0 --algos ertsq treedynaq --rounds 10 --episodes 40
     python scripts/learning_curves.py --quick          # a smoke run CI can afford

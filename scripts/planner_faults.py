@@ -33,7 +33,7 @@ TRIAL = textwrap.dedent(
     """
     import json, os, random, signal, sys, threading, time
     from sb3_ertsq import ERTSQ
-    from sb3_ertsq.common.planner_process import PlannerError
+    from sb3_ertsq.planning.process.planner import PlannerError
 
     mode, sig, seed, folder = sys.argv[1], getattr(signal, sys.argv[2]), int(sys.argv[3]), sys.argv[4]
     if __name__ == "__main__":

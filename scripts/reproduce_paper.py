@@ -10,7 +10,7 @@ Parts (``--only`` picks some):
   and episodes until the average falls to 700 (mountain car) / 1000 (maze) steps.
 * ``partitions`` — Fig. 11: the maze partition of each split rule after one round.
 
-Settings come from ``scripts/hyperparams/<algo>.yml``; round k of every method uses seed ``--seed + k``. The raw
+Settings come from ``sb3_ertsq/hyperparams/<algo>.yml``; round k of every method uses seed ``--seed + k``. The raw
 per-episode lengths go to ``<output-dir>/results.json``; ``--from-json`` re-renders the tables and figures from it.
 
     python scripts/reproduce_paper.py                       # the full protocol: writes docs/results.md, docs/img/*
@@ -484,7 +484,7 @@ def render_markdown(raw: dict[str, Any], discussion: str | None) -> str:
         f"(commit {m['commit']}) |",
         f"| date | {m['date']} |",
         "",
-        "Settings: `scripts/hyperparams/<algo>.yml` (Tables I and III; the grid of discrete(·) is 40 × 40 for the "
+        "Settings: `sb3_ertsq/hyperparams/<algo>.yml` (Tables I and III; the grid of discrete(·) is 40 × 40 for the "
         'mountain car and 60 × 60 for the maze, see `docs/paper-notes.md`). "Episodes to threshold" is the first '
         "episode at which the round-averaged episode length is at or below the threshold; the interval is a 95% "
         f'percentile bootstrap over rounds ({N_BOOTSTRAP} resamples); "> E" means not reached in the E episodes '

@@ -6,7 +6,7 @@ Usage::
     python scripts/train.py --algo erqlearning --env MountainCarEnv-v0 -p replacement=reward --total-timesteps 100000
     tensorboard --logdir runs
 
-Hyperparameters come from ``scripts/hyperparams/<algo>.yml`` (rl-zoo3 format), ``-p key=value`` overrides them; the
+Hyperparameters come from ``sb3_ertsq/hyperparams/<algo>.yml`` (rl-zoo3 format), ``-p key=value`` overrides them; the
 model goes to ``<save-path>.zip`` and the run's full configuration to ``<save-path>.config.yml``. All options:
 ``python scripts/train.py --help``; what is logged: docs/tensorboard.md.
 """

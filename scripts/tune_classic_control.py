@@ -6,7 +6,7 @@ For each env (MountainCar-v0, Acrobot-v1, CartPole-v1) and algorithm, one study 
 (scripts/classic_control.py) and scored by the mean greedy return of ``--n-eval-episodes`` episodes. The grid of
 discrete(·) is searched too (``--search bins=[...]``, per env: a 6-D grid of 20 bins would not fit in memory);
 CartPole-v1's grid bounds are fixed (docs/classic-control.md says why). The best trial of each study becomes the
-env's entry of ``scripts/hyperparams/<algo>.yml`` (between ``# begin: tuned <env>`` and ``# end: tuned <env>``),
+env's entry of ``sb3_ertsq/hyperparams/<algo>.yml`` (between ``# begin: tuned <env>`` and ``# end: tuned <env>``),
 and the page gets a table of the studies.
 
     python scripts/tune_classic_control.py                 # 15 studies of 30 trials, 2 at a time (~1 hour on 2 cores)
@@ -40,7 +40,7 @@ from sb3_ertsq.experiment.report import update_section
 from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep, trial_seed
 
 ROOT = Path(__file__).resolve().parents[1]
-HYPERPARAMS = ROOT / "scripts" / "hyperparams"
+HYPERPARAMS = ROOT / "sb3_ertsq" / "hyperparams"
 # bins per dimension searched: the car's 2-D grid can be fine; a 6-D grid of b bins holds b**6 cells (Acrobot)
 BINS: dict[str, list[int]] = {
     "MountainCar-v0": [10, 20, 30, 40],
@@ -201,7 +201,7 @@ def main() -> None:
         f"{len(jobs)} studies in {wall / 60:.1f} min, {args.workers} at a time. Each study: {args.n_trials} trials "
         f"of `sb3-ertsq sweep` (TPE after {args.n_startup_trials} random trials, median pruner over "
         f"{args.n_evaluations} evaluations), scored by the mean greedy return of {args.n_eval_episodes} episodes at "
-        "the end of the trial's budget. The best entries are in `scripts/hyperparams/<algo>.yml`; a best trial's "
+        "the end of the trial's budget. The best entries are in `sb3_ertsq/hyperparams/<algo>.yml`; a best trial's "
         "return is the maximum of 30 noisy draws, so it overstates what the entry does on fresh seeds (next section)."
     )
     update_section(

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_ertsq.common.kernel_arrays import make_kernel_arrays
+from sb3_ertsq.core.structs import make_kernel_arrays
 
 
 def kernel_arrays_of(model: Any) -> tuple[dict[str, np.ndarray], Any]:

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sb3_ertsq.common.action_selection import action_score, select_action
-from sb3_ertsq.common.rng import randint, seed_state
+from sb3_ertsq.core.rng import randint, seed_state
+from sb3_ertsq.planning.action_selection import action_score, select_action
 
 
 def pick(delta_q, counts, leaf_count, lam=0.3, nu=0.5, seed=0, rng=None):

@@ -26,8 +26,8 @@ from sb3_ertsq.callbacks import (
     PeriodicProgressBarCallback,
     TreePartitionImageCallback,
 )
-from sb3_ertsq.common.default_callbacks import DefaultLoggingCallbacks, default_logging_callbacks
-from sb3_ertsq.plotting import render_partition
+from sb3_ertsq.callbacks.defaults import DefaultLoggingCallbacks, default_logging_callbacks
+from sb3_ertsq.callbacks.partition import render_partition
 
 # The paper's mountain-car settings (Table I) and grid: episodes end within the 2000-step limit.
 MOUNTAIN_CAR = {"learning_rate": 0.7, "gamma": 0.8, "exploration_rate": 0.05, "bins": [40, 40]}

@@ -55,7 +55,7 @@ def test_the_first_checkpoint_of_a_longer_run_is_the_shorter_run(algo):
 
 
 def test_tuned_entries_exist_for_every_algorithm_and_env():
-    """The tuned variant reads scripts/hyperparams/<algo>.yml: every algorithm has an entry per env that builds."""
+    """The tuned variant reads sb3_ertsq/hyperparams/<algo>.yml: every algorithm has an entry per env that builds."""
     module = _load()
     from sb3_ertsq.experiment import ALGORITHMS
 

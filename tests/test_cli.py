@@ -16,13 +16,13 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_ertsq
 from sb3_ertsq import DynaQ, QLearning
 from sb3_ertsq.cli import CLIError, TrainArgs, main, save_base, train
-from sb3_ertsq.envs import NATIVE_VEC_ENVS
 from sb3_ertsq.experiment import ALGORITHMS, ExperimentError, default_hyperparams_file, load_hyperparams, parse_overrides
 from sb3_ertsq.experiment.hyperparams import resolve_hyperparams
+from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
 REPO = Path(__file__).resolve().parents[1]
 # the YAML files beside the package imported (a checkout's, or a copy's in scripts/mutation_check.py)
-HYPERPARAMS_DIR = Path(sb3_ertsq.__file__).resolve().parents[1] / "scripts" / "hyperparams"
+HYPERPARAMS_DIR = Path(sb3_ertsq.__file__).resolve().parent / "hyperparams"
 
 
 def quick(tmp_path: Path, *extra: str, algo: str = "qlearning", env: str = "MountainCarEnv-v0", steps: int = 3000) -> list:
@@ -155,7 +155,7 @@ def test_hyperparams_file_and_n_timesteps(tmp_path):
 
 
 def test_default_hyperparams_found():
-    """Each algorithm's YAML is found in scripts/hyperparams, and every entry is accepted by its class."""
+    """Each algorithm's YAML is found in sb3_ertsq/hyperparams, and every entry is accepted by its class."""
     for algo, cls in ALGORITHMS.items():
         path = default_hyperparams_file(algo)
         assert path == HYPERPARAMS_DIR / f"{algo}.yml"
@@ -215,7 +215,7 @@ def test_console_command_and_script(tmp_path):
 
 
 def test_hyperparams_folder_from_environment(tmp_path, monkeypatch):
-    """$SB3_ERTSQ_HYPERPARAMS is searched before the repository's scripts/hyperparams."""
+    """$SB3_ERTSQ_HYPERPARAMS is searched before the repository's sb3_ertsq/hyperparams."""
     (tmp_path / "qlearning.yml").write_text("MountainCarEnv-v0:\n  n_timesteps: 800\n  gamma: 0.5\n")
     monkeypatch.setenv("SB3_ERTSQ_HYPERPARAMS", str(tmp_path))
     assert default_hyperparams_file("qlearning") == tmp_path / "qlearning.yml"

@@ -23,8 +23,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from sb3_ertsq.common import model_file
-from sb3_ertsq.common.gym_vec_env import GymVecEnv
 from sb3_ertsq.common.model_file import DamagedModelFileError
+from sb3_ertsq.vec_env.gym_vec_env import GymVecEnv
 
 BUILT_IN = ["MountainCarEnv-v0", "MazeEnv-v0"]
 

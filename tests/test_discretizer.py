@@ -13,9 +13,11 @@ from hypothesis import strategies as st
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, DiscretizeObservation, UniformGrid, grid_for_space
-from sb3_ertsq.common.env_util import VecDiscretizeObservation, make_discretized_vec_env
-from sb3_ertsq.common.transitions import VecEnvTransitions
+from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY, DiscretizeObservation
+from sb3_ertsq.representation.uniform_grid import UniformGrid, grid_for_space
+from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
+from sb3_ertsq.vec_env.transitions import VecEnvTransitions
+from sb3_ertsq.vec_env.vec_discretize import VecDiscretizeObservation
 
 
 @st.composite

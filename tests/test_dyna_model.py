@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.common.dyna_model import DynaModel, model_backup, model_plan, model_sample, model_update
-from sb3_ertsq.common.rng import randint, seed_state
+from sb3_ertsq.core.rng import randint, seed_state
+from sb3_ertsq.dyna_q.dyna_q import model_backup, model_plan
+from sb3_ertsq.models.dyna_model import DynaModel, model_sample, model_update
 
 N_CELLS, N_ACTIONS = 5, 3
 

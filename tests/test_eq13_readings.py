@@ -11,13 +11,13 @@ import pytest
 from planning_arrays import kernel_arrays_of
 
 from sb3_ertsq import ERTSQ
-from sb3_ertsq.common.action_selection import select_action
-from sb3_ertsq.common.discretizer import cell_of
 from sb3_ertsq.common.kernels import STAT_PLANNING_UPDATES, q_target
-from sb3_ertsq.common.rng import seed_state
-from sb3_ertsq.common.state_memory import state_memory_draw
-from sb3_ertsq.common.tree_layout import PLAN_COUNT, PLAN_COUNT_A
-from sb3_ertsq.common.tree_planning import planning_update
+from sb3_ertsq.core.rng import seed_state
+from sb3_ertsq.models.state_memory import state_memory_draw
+from sb3_ertsq.models.tree.layout import PLAN_COUNT, PLAN_COUNT_A
+from sb3_ertsq.planning.action_selection import select_action
+from sb3_ertsq.planning.tree_planning import planning_update
+from sb3_ertsq.representation.uniform_grid import cell_of
 
 ENV = "MountainCarEnv-v0"
 

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.common.experience_table import ExperienceTable, table_add, table_replay, table_sample
-from sb3_ertsq.common.rng import randint, seed_state
+from sb3_ertsq.core.rng import randint, seed_state
+from sb3_ertsq.er_q_learning.er_q_learning import table_replay
+from sb3_ertsq.models.experience_table import ExperienceTable, table_add, table_sample
 
 # Rewards from a small set so that ties are frequent.
 experiences = st.lists(

@@ -34,11 +34,11 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
 from sb3_ertsq import ERTSQ, DamagedModelFileError, DynaQ, ERQLearning, NonFiniteValueError, QLearning, TreeDynaQ
 from sb3_ertsq.cli import main as cli_main
-from sb3_ertsq.common.discretizer import UniformGrid
-from sb3_ertsq.common.env_util import make_discretized_vec_env
 from sb3_ertsq.common.model_file import LEGACY_PICKLED_KEYS
 from sb3_ertsq.common.policies import TabularPolicy
-from sb3_ertsq.envs import MazeVecEnv
+from sb3_ertsq.representation.uniform_grid import UniformGrid
+from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
+from sb3_ertsq.vec_env.native import MazeVecEnv
 
 ALGORITHMS = [QLearning, ERQLearning, DynaQ, TreeDynaQ, ERTSQ]
 DATA = Path(__file__).with_name("data")
@@ -494,7 +494,7 @@ SUBPROC_CHILD = textwrap.dedent(
         dying = SubprocVecEnv([lambda: Monitor(Breaks()) for _ in range(2)])
         try:
             sb3_ertsq.QLearning(dying, bins=4).learn(1000)
-        except sb3_ertsq.common.env_util.VecEnvWorkerError as error:
+        except sb3_ertsq.vec_env.env_util.VecEnvWorkerError as error:
             print("worker error:", error, flush=True)
         start = time.perf_counter()
         dying.close()

@@ -1,7 +1,7 @@
 """Golden hashes: seeded runs of every algorithm give the same Q-table, learner arrays and episodes as when committed.
 
 A refactoring must leave every method's results bit-identical; this test holds it to that. Each case learns from a
-fixed seed on a built-in env (the paper's settings of ``scripts/hyperparams/<algo>.yml``) and hashes the Q-table, the
+fixed seed on a built-in env (the paper's settings of ``sb3_ertsq/hyperparams/<algo>.yml``) and hashes the Q-table, the
 other learned arrays (model, replay table, tree, I_R, PRNG state) and the sequence of episode lengths.
 
 After a change that is *meant* to change results, regenerate the file and say why in the commit::
@@ -22,12 +22,12 @@ import pytest
 import yaml
 
 import sb3_ertsq
-from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.envs import NATIVE_VEC_ENVS
+from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.experiment.protocol import EpisodeRecorder
+from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
 GOLDEN_FILE = Path(__file__).with_name("golden_hashes.json")
-HYPERPARAMS = Path(__file__).resolve().parents[1] / "scripts" / "hyperparams"
+HYPERPARAMS = Path(__file__).resolve().parents[1] / "sb3_ertsq" / "hyperparams"
 STEPS = 20_000
 SEED = 7
 

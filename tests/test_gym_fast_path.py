@@ -21,8 +21,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_ertsq import ERTSQ, DiscretizeObservation, NonFiniteValueError, QLearning
-from sb3_ertsq.common.env_util import make_discretized_vec_env
-from sb3_ertsq.common.gym_vec_env import GymVecEnv, GymVectorVecEnv
+from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
+from sb3_ertsq.vec_env.gym_vec_env import GymVecEnv, GymVectorVecEnv
 
 CARTPOLE_BOUNDS = ([-4.8, -3.0, -0.42, -3.5], [4.8, 3.0, 0.42, 3.5])
 # (env id, time limit, bounds): CartPole ends both ways within 25 steps; MountainCar is always truncated.

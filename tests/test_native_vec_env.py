@@ -13,10 +13,12 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_ertsq.common.discretizer import DiscretizeObservation, UniformGrid
-from sb3_ertsq.common.transitions import TransitionSource
-from sb3_ertsq.envs import NATIVE_VEC_ENVS, MazeVecEnv, MountainCarVecEnv, NativeVecEnv, register_envs
+from sb3_ertsq.envs import register_envs
 from sb3_ertsq.envs.maze import MAZE_STARTS
+from sb3_ertsq.representation.discretize import DiscretizeObservation
+from sb3_ertsq.representation.uniform_grid import UniformGrid
+from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS, MazeVecEnv, MountainCarVecEnv, NativeVecEnv
+from sb3_ertsq.vec_env.transitions import TransitionSource
 
 register_envs()
 

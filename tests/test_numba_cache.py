@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import sb3_ertsq
-from sb3_ertsq.common import numba_cache
+from sb3_ertsq.core import numba_cache
 
 ROOT = Path(__file__).resolve().parents[1]
 # Learns a little with QLearning and reports what its compiled step did and where it came from.
@@ -82,7 +82,7 @@ def test_the_cache_folder_is_keyed_by_the_package_sources(tmp_path: Path) -> Non
 def test_the_package_kernels_use_the_package_locator() -> None:
     """Every cached kernel of the package (the envs' too) is located by the package's locator, none beside the sources."""
     from sb3_ertsq.common.kernels import q_update
-    from sb3_ertsq.envs.dynamics import vec_step
+    from sb3_ertsq.vec_env.native_kernels import vec_step
 
     for kernel in (q_update, vec_step):
         locator = kernel._cache._impl.locator

@@ -31,9 +31,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
 from sb3_ertsq import ERTSQ, TreeDynaQ
-from sb3_ertsq.common.planner_process import STOP_GRACE_S, TERMINATE_GRACE_S, PlannerError, PlannerTimeoutError
-from sb3_ertsq.common.shared_arrays import SharedBlock, SharedMemoryError, available_memory
-from sb3_ertsq.envs import NATIVE_VEC_ENVS
+from sb3_ertsq.planning.process.planner import STOP_GRACE_S, TERMINATE_GRACE_S, PlannerError, PlannerTimeoutError
+from sb3_ertsq.planning.process.shared_arrays import SharedBlock, SharedMemoryError, available_memory
+from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
 pytestmark = pytest.mark.timeout(300, method="thread")
 ROOT = Path(__file__).resolve().parents[1]

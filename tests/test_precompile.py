@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from sb3_ertsq.common import numba_cache
-from sb3_ertsq.common.precompile import precompile
+from sb3_ertsq.core import numba_cache
+from sb3_ertsq.precompile import precompile
 
 ROOT = Path(__file__).resolve().parents[1]
 # Uses the algorithms given on the command line as a user would, and reports every function numba compiled meanwhile

@@ -14,15 +14,15 @@ from model_files import rewrite, saved
 from planning_arrays import kernel_arrays_of
 
 from sb3_ertsq import ERTSQ, DamagedModelFileError, PrioritizedERTSQ
-from sb3_ertsq.common.discretizer import cell_of
 from sb3_ertsq.common.kernels import q_target
-from sb3_ertsq.common.prioritized_planning import (
+from sb3_ertsq.models.tree.layout import PLAN_COUNT_A
+from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_pop, heap_problems, heap_push, new_heap
+from sb3_ertsq.prioritized_erts_q.sweeping import (
     file_predecessor,
     prioritized_step,
     sweep_update,
 )
-from sb3_ertsq.common.priority_queue import SIZE, heap_pop, heap_problems, heap_push, new_heap
-from sb3_ertsq.common.tree_layout import PLAN_COUNT_A
+from sb3_ertsq.representation.uniform_grid import cell_of
 
 ENV = "MountainCarEnv-v0"
 

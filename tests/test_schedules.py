@@ -14,8 +14,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_ertsq
 from sb3_ertsq import ERTSQ, QLearning
-from sb3_ertsq.common.discretizer import DiscretizeObservation
 from sb3_ertsq.common.schedules import SCHEDULE_REFRESH_STEPS
+from sb3_ertsq.representation.discretize import DiscretizeObservation
 
 STEPS = 6_000
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.common.rng import randint, seed_state
-from sb3_ertsq.common.state_memory import (
+from sb3_ertsq.core.rng import randint, seed_state
+from sb3_ertsq.models.state_memory import (
     StateMemory,
     state_memory_check,
     state_memory_draw,

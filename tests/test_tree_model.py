@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.common.tree_kernels import (
+from sb3_ertsq.models.tree.kernels import (
     tree_add_sample,
     tree_count_planning,
     tree_insert,
@@ -20,7 +20,7 @@ from sb3_ertsq.common.tree_kernels import (
     tree_split_key,
     tree_try_split,
 )
-from sb3_ertsq.common.tree_layout import (
+from sb3_ertsq.models.tree.layout import (
     BOX_LOW,
     LEFT,
     META_SIZE,
@@ -31,7 +31,7 @@ from sb3_ertsq.common.tree_layout import (
     SPLIT_DIM,
     SPLIT_VALUE,
 )
-from sb3_ertsq.common.tree_model import TreeModel
+from sb3_ertsq.models.tree.model import TreeModel
 
 # ---------------------------------------------------------------------------------------------------------------
 # Random insert sequences

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from model_files import data_of, members, rewrite
 
 from sb3_ertsq import ERTSQ
-from sb3_ertsq.common.tree_kernels import descend, tree_lookup
-from sb3_ertsq.common.tree_model import TreeModel
+from sb3_ertsq.models.tree.kernels import descend, tree_lookup
+from sb3_ertsq.models.tree.model import TreeModel
 
 
 @settings(max_examples=30, deadline=None)

@@ -1,9 +1,2 @@
-"""Shared machinery of the algorithms (SB3's ``common``).
-
-Every module with compiled kernels imports from here first, so this is where numba's cache is keyed by the
-package's sources before any kernel is decorated (:mod:`sb3_ertsq.common.numba_cache`).
-"""
-
-from sb3_ertsq.common import numba_cache
-
-numba_cache.install()
+"""The tabular base every algorithm of the package shares (SB3's ``common``): the base class and its learning loop,
+the policy, schedules, the compiled pieces of every step (eq. 3, ε-greedy), and model files."""

@@ -1,7 +1,7 @@
 """Compiled pieces shared by every tabular algorithm: the Q-learning update (eq. 3), ε-greedy acting, and the parts of
 a step kernel that every algorithm runs the same way (the input check, the real update, advancing i_t).
 
-The functions taking ``a`` take an algorithm's kernel arrays (:mod:`sb3_ertsq.common.kernel_arrays`).
+The functions taking ``a`` take an algorithm's kernel arrays (:mod:`sb3_ertsq.core.structs`).
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from sb3_ertsq.common.faults import NON_FINITE_OBSERVATION, NON_FINITE_REWARD, NON_FINITE_UPDATE, OK
-from sb3_ertsq.common.rng import randint, uniform
+from sb3_ertsq.core.faults import NON_FINITE_OBSERVATION, NON_FINITE_REWARD, NON_FINITE_UPDATE, OK
+from sb3_ertsq.core.rng import randint, uniform
 
 # Slots of the per-model ``stats`` accumulator (float64), read and cleared by the logging callbacks.
 STAT_REAL_TD = 0  # Σ |δ| over real updates

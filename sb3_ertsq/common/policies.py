@@ -15,8 +15,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
-from sb3_ertsq.common.discretizer import CELL_KEY, STATE_KEY, UniformGrid, cells_of
-from sb3_ertsq.common.files import atomic_write
 from sb3_ertsq.common.model_file import (
     DamagedModelFileError,
     read_model_file,
@@ -24,6 +22,9 @@ from sb3_ertsq.common.model_file import (
     space_to_json,
     write_model_file,
 )
+from sb3_ertsq.core.files import atomic_write
+from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
+from sb3_ertsq.representation.uniform_grid import UniformGrid, cells_of
 
 
 class ArrayBank(th.nn.Module):

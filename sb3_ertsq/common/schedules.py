@@ -1,7 +1,7 @@
 """β and ε as SB3 schedules: a constant, or a callable of the progress remaining (1 at the start of learning, 0 at
 its end), as SB3's ``learning_rate`` and DQN's exploration schedule are.
 
-The step kernels take β and ε as scalars (sb3_ertsq.common.kernel_arrays); a model whose β or ε is scheduled
+The step kernels take β and ε as scalars (sb3_ertsq.core.structs); a model whose β or ε is scheduled
 re-binds its kernel with the schedules' values every :data:`SCHEDULE_REFRESH_STEPS` vectorized steps, so its
 hot loop stays the constant one's. The values are piecewise constant over those steps: 1/1,000 of a 100,000-step
 budget per refresh at most, finer than DQN's ``train_freq`` of 4-16 steps per learning-rate update.
@@ -25,7 +25,7 @@ from typing import Any
 
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
-from sb3_ertsq.common.validation import check_real
+from sb3_ertsq.core.validation import check_real
 
 Schedule = Callable[[float], float]
 

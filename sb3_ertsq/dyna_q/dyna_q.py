@@ -5,27 +5,29 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numba as nb
+import numpy as np
 import torch as th
 from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.component import ModelComponent
-from sb3_ertsq.common.dyna_model import DynaModel, model_plan, model_update
-from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
+from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
     advance,
     epsilon_greedy,
+    q_update,
     real_updates,
     step_fault,
 )
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
-from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_int
+from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.core.validation import MAX_PLANNING_STEPS, check_int
+from sb3_ertsq.models.component import ModelComponent, component_fields
+from sb3_ertsq.models.dyna_model import DynaModel, model_sample, model_update
+from sb3_ertsq.representation.uniform_grid import Bounds
 
 
 @structref.register
@@ -38,6 +40,45 @@ class DynaQArrays(structref.StructRefProxy):
 
 
 define_kernel_arrays(DynaQArrays, DynaQArraysType, component_fields("model", DynaModel))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def model_backup(
+    q: np.ndarray, transitions: np.ndarray, rewards: np.ndarray, s: int, a: int, learning_rate: float, gamma: float
+) -> float:
+    """Algorithm 1 steps 7-8 for an observed (s, a): the eq. 3 update of ``q`` from Model(s, a); returns the TD error."""
+    # step 7: (s', r) <- Model(s, a)
+    return q_update(q, s, a, rewards[s, a], transitions[s, a, 0], transitions[s, a, 1] != 0, learning_rate, gamma)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def model_plan(
+    q: np.ndarray,
+    transitions: np.ndarray,
+    rewards: np.ndarray,
+    actions: np.ndarray,
+    states: np.ndarray,
+    n_updates: int,
+    learning_rate: float,
+    gamma: float,
+    rng: np.ndarray,
+) -> float:
+    """Algorithm 1 steps 5-8 repeated ``n_updates`` times; returns the sum of |TD errors|.
+
+    Draws exactly as :func:`model_sample` (two draws per update); a model with nothing observed does nothing and
+    returns 0.0. Returns NaN, at once, when an update would make Q non-finite (that update is not applied).
+    """
+    total = 0.0
+    if states[0] == 0:
+        return total
+    for _ in range(n_updates):
+        s, a = model_sample(actions, states, rng)
+        td_error = model_backup(q, transitions, rewards, s, a, learning_rate, gamma)
+        if td_error != td_error:
+            # an update that would make Q non-finite: refused, and planning stops
+            return math.nan
+        total += abs(td_error)
+    return total
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -90,7 +131,7 @@ class DynaQ(TabularAlgorithm):
     drawn previously observed state and a uniformly drawn action previously taken there. The defaults are the
     library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings per env (Tables I
     and III) are ``paper_hyperparams("dynaq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
-    ``scripts/hyperparams/dynaq.yml``.
+    ``sb3_ertsq/hyperparams/dynaq.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from

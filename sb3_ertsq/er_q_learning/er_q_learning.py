@@ -5,27 +5,39 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numba as nb
+import numpy as np
 import torch as th
 from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.component import ModelComponent
-from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.experience_table import REPLACEMENT_RULES, ExperienceTable, table_add, table_replay
-from sb3_ertsq.common.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.common.kernel_arrays import KernelArraysType, component_fields, define_kernel_arrays
+from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
     advance,
     epsilon_greedy,
+    q_update,
     real_updates,
     step_fault,
 )
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
-from sb3_ertsq.common.tabular import TabularAlgorithm
-from sb3_ertsq.common.validation import MAX_PLANNING_STEPS, check_choice, check_int
+from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.core.rng import randint
+from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.core.validation import MAX_PLANNING_STEPS, check_choice, check_int
+from sb3_ertsq.models.component import ModelComponent, component_fields
+from sb3_ertsq.models.experience_table import (
+    COL_ACTION,
+    COL_NEXT_STATE,
+    COL_STATE,
+    COL_TERMINAL,
+    CTR_SIZE,
+    REPLACEMENT_RULES,
+    ExperienceTable,
+    table_add,
+)
+from sb3_ertsq.representation.uniform_grid import Bounds
 
 
 @structref.register
@@ -38,6 +50,46 @@ class ERQLearningArrays(structref.StructRefProxy):
 
 
 define_kernel_arrays(ERQLearningArrays, ERQLearningArraysType, component_fields("table", ExperienceTable))
+
+
+@nb.njit(cache=True, error_model="numpy")
+def table_replay(
+    q: np.ndarray,
+    transitions: np.ndarray,
+    rewards: np.ndarray,
+    counters: np.ndarray,
+    n_updates: int,
+    learning_rate: float,
+    gamma: float,
+    rng: np.ndarray,
+) -> float:
+    """``n_updates`` eq. 3 updates of ``q`` from experiences drawn uniformly with replacement; returns the sum of |TD errors|.
+
+    Each update draws one slot from ``rng`` (as :func:`table_sample`); an empty table does nothing and returns 0.0.
+    Returns NaN, at once, when an update would make Q non-finite (that update is not applied).
+    """
+    size = counters[CTR_SIZE]
+    total = 0.0
+    if size == 0:
+        return total
+    for _ in range(n_updates):
+        slot = randint(rng, size)
+        # eq. 3 on the stored experience; the target is r alone past a terminal state
+        td_error = q_update(
+            q,
+            transitions[slot, COL_STATE],
+            transitions[slot, COL_ACTION],
+            rewards[slot],
+            transitions[slot, COL_NEXT_STATE],
+            transitions[slot, COL_TERMINAL] != 0,
+            learning_rate,
+            gamma,
+        )
+        if td_error != td_error:
+            # an update that would make Q non-finite: refused, and replay stops
+            return math.nan
+        total += abs(td_error)
+    return total
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -83,7 +135,7 @@ class ERQLearning(TabularAlgorithm):
     eq. 3 updates use uniformly drawn stored experiences. The defaults are the library's defaults, the same for
     every algorithm (docs/algorithms.md); the paper's settings per env (Tables I and III) are
     ``paper_hyperparams("erqlearning", env_id)`` of :mod:`sb3_ertsq.experiment`, from
-    ``scripts/hyperparams/erqlearning.yml``.
+    ``sb3_ertsq/hyperparams/erqlearning.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from

@@ -7,10 +7,10 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
-from sb3_ertsq.common.tree_planning import (
+from sb3_ertsq.core.validation import check_choice, check_real
+from sb3_ertsq.planning.tree_planning import (
     DEFAULT_PLANNER,
     PLAN_ACCUMULATED,
     PLAN_CELL_COUNTS,
@@ -22,7 +22,7 @@ from sb3_ertsq.common.tree_planning import (
     TreeModelAlgorithm,
     tree_planning_step,
 )
-from sb3_ertsq.common.validation import check_choice, check_real
+from sb3_ertsq.representation.uniform_grid import Bounds
 
 # delta_q_scale=: |ΔQ| as eq. 13 writes it, or relative to the state's largest (scale-free)
 DELTA_Q_SCALES = ("absolute", "relative")
@@ -45,7 +45,7 @@ class ERTSQ(TreeModelAlgorithm):
     default of the readings ``delta_q``, ``planning_counts`` and ``exploration_log`` select (docs/study.md).
     The defaults are the library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings
     per env (Tables I and III) are ``paper_hyperparams("ertsq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
-    ``scripts/hyperparams/ertsq.yml``.
+    ``sb3_ertsq/hyperparams/ertsq.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from
@@ -82,7 +82,7 @@ class ERTSQ(TreeModelAlgorithm):
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
     :param max_leaves: the tree stops splitting at this many leaves
     :param planner: ``"inline"``, ``"lockstep"`` or ``"async"``: where the tree model, I_R and planning run
-        (:class:`~sb3_ertsq.common.tree_planning.TreeModelAlgorithm`, docs/planner.md)
+        (:class:`~sb3_ertsq.planning.tree_planning.TreeModelAlgorithm`, docs/planner.md)
     :param planner_window: async: how many real steps planning may fall behind acting (>= n_envs)
     :param planner_timeout: seconds the learner waits for the planner process before raising PlannerTimeoutError
     :param planner_start_method: the multiprocessing start method or context of the planner process
@@ -186,7 +186,7 @@ class ERTSQ(TreeModelAlgorithm):
 
     @property
     def planning_rule(self) -> int:
-        """The kernels' ``rule``: eq. 13 with the bits of this model's reading (sb3_ertsq.common.tree_planning)."""
+        """The kernels' ``rule``: eq. 13 with the bits of this model's reading (sb3_ertsq.planning.tree_planning)."""
         rule = PLAN_EQ13 if self.delta_q_scale == "absolute" else PLAN_EQ13_RELATIVE
         rule |= {"latest": 0, "accumulated": PLAN_ACCUMULATED, "predicted": PLAN_PREDICTED}[self.delta_q]
         rule |= PLAN_CELL_COUNTS if self.planning_counts == "cell" else 0

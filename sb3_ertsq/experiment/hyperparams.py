@@ -1,6 +1,6 @@
 """Hyperparameter files in rl-zoo3's format, and ``key=value`` overrides of them.
 
-``scripts/hyperparams/<algo>.yml`` maps env ids to the constructor keyword arguments of the algorithm, plus the
+``sb3_ertsq/hyperparams/<algo>.yml`` maps env ids to the constructor keyword arguments of the algorithm, plus the
 keys rl-zoo3 adds (:data:`EXTRA_KEYS`: ``policy``, ``n_timesteps``, ``n_envs``, ``env_kwargs``), so that rl-zoo3 reads
 them as they are (docs/zoo.md). The files hold the paper's
 settings (Tables I and III) for the built-in envs. A scheduled ``learning_rate`` or ``exploration_rate`` is written
@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from sb3_ertsq.common.persistence import SCHEDULED
+from sb3_ertsq.common.save_util import SCHEDULED
 from sb3_ertsq.common.schedules import schedule_from_json
 from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
 
@@ -32,14 +32,13 @@ HYPERPARAMS_ENV_VAR = "SB3_ERTSQ_HYPERPARAMS"
 def hyperparams_dirs() -> list[Path]:
     """Where the per-algorithm YAML files are looked for, in order.
 
-    ``$SB3_ERTSQ_HYPERPARAMS``; the repository's ``scripts/hyperparams`` (a checkout or an editable install);
-    ``sb3_ertsq/hyperparams`` inside the installed package (a wheel packages them there).
+    ``$SB3_ERTSQ_HYPERPARAMS``, then the package's own ``sb3_ertsq/hyperparams`` (the same folder in a checkout,
+    an editable install and a wheel).
     """
     found: list[Path] = []
     if os.environ.get(HYPERPARAMS_ENV_VAR):
         found.append(Path(os.environ[HYPERPARAMS_ENV_VAR]))
-    package = Path(__file__).resolve().parents[1]
-    found.extend([package.parent / "scripts" / "hyperparams", package / "hyperparams"])
+    found.append(Path(__file__).resolve().parents[1] / "hyperparams")
     return found
 
 

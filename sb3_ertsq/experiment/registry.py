@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sb3_ertsq.common.tabular import TabularAlgorithm
+from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.dyna_q import DynaQ
 from sb3_ertsq.er_q_learning import ERQLearning
 from sb3_ertsq.erts_q import ERTSQ

@@ -10,20 +10,20 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.env_util import Bounds
 from sb3_ertsq.common.policies import TabularPolicy
-from sb3_ertsq.common.prioritized_planning import (
+from sb3_ertsq.common.schedules import Schedule
+from sb3_ertsq.core.validation import check_int, check_real
+from sb3_ertsq.erts_q.erts_q import ERTSQ
+from sb3_ertsq.planning.tree_planning import DEFAULT_PLANNER, TABLE_I_STATE_VARIANCE_IN_RANGES
+from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_problems, new_heap
+from sb3_ertsq.prioritized_erts_q.sweeping import (
     N_SWEEP_STATS,
     SWEEP_POPS,
     SWEEP_PUSHES,
     PrioritizedPlanningArrays,
     prioritized_step,
 )
-from sb3_ertsq.common.priority_queue import SIZE, heap_problems, new_heap
-from sb3_ertsq.common.schedules import Schedule
-from sb3_ertsq.common.tree_planning import DEFAULT_PLANNER, TABLE_I_STATE_VARIANCE_IN_RANGES
-from sb3_ertsq.common.validation import check_int, check_real
-from sb3_ertsq.erts_q.erts_q import ERTSQ
+from sb3_ertsq.representation.uniform_grid import Bounds
 
 MAX_PREDECESSORS_PER_CELL = 1024
 

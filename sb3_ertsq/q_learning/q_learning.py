@@ -8,13 +8,13 @@ import torch as th
 from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_ertsq.common.env_util import Bounds
-from sb3_ertsq.common.faults import OK
-from sb3_ertsq.common.kernel_arrays import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
-from sb3_ertsq.common.tabular import TabularAlgorithm
+from sb3_ertsq.core.faults import OK
+from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.representation.uniform_grid import Bounds
 
 
 @structref.register
@@ -49,7 +49,7 @@ class QLearning(TabularAlgorithm):
     Q(s_t, a_t) <- (1 - β) Q(s_t, a_t) + β (r + γ max_a' Q(s_{t+1}, a')), acting ε-greedily (ε constant or scheduled).
     The defaults are the library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings
     per env (Tables I and III) are ``paper_hyperparams("qlearning", env_id)`` of :mod:`sb3_ertsq.experiment`, from
-    ``scripts/hyperparams/qlearning.yml``.
+    ``sb3_ertsq/hyperparams/qlearning.yml``.
 
     :param policy: the policy class or alias (only ``"TabularPolicy"``); an env id or env may come first instead
     :param env: the env id, gymnasium env or VecEnv to learn from

@@ -3,7 +3,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from sb3_ertsq.common.tree_planning import PLAN_RANDOM, TreeModelAlgorithm, tree_planning_step
+from sb3_ertsq.planning.tree_planning import PLAN_RANDOM, TreeModelAlgorithm, tree_planning_step
 
 
 class TreeDynaQ(TreeModelAlgorithm):
@@ -14,8 +14,8 @@ class TreeDynaQ(TreeModelAlgorithm):
     uniformly random action instead of the action-selection function of eq. 13. The defaults are the library's
     defaults, the same for every algorithm (docs/algorithms.md); the paper's settings per env (Tables I and III) are
     ``paper_hyperparams("treedynaq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
-    ``scripts/hyperparams/treedynaq.yml``.
-    The parameters are those of :class:`sb3_ertsq.common.tree_planning.TreeModelAlgorithm`.
+    ``sb3_ertsq/hyperparams/treedynaq.yml``.
+    The parameters are those of :class:`sb3_ertsq.planning.tree_planning.TreeModelAlgorithm`.
     """
 
     def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:

@@ -1,0 +1,164 @@
+"""What a model file of :mod:`sb3_ertsq.common.model_file` holds for an algorithm, and reading it back, field by field.
+
+:meth:`~sb3_ertsq.common.base_class.TabularAlgorithm.load` puts the pieces together: it rebuilds the model the way the
+constructor builds it, so every saved value is validated as a constructor argument would be (a file holding
+``learning_rate=50`` is refused as a user passing it would be), then checks every array against the shape and dtype
+the model allocates and against the model components' invariants, and only then copies the arrays in: a damaged file
+never loads half-way. The ``**kwargs`` of ``load`` override saved arguments and are validated the same way, as the
+user's own input. Nothing here depends on the algorithms: the functions take any SB3 ``BaseAlgorithm``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import io
+import pathlib
+from collections import deque
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from sb3_ertsq.common.model_file import (
+    DamagedModelFileError,
+    ModelFile,
+    space_from_json,
+    space_to_json,
+)
+from sb3_ertsq.common.schedules import schedule_from_json, schedule_to_json
+from sb3_ertsq.representation.discretize import discretized_space
+from sb3_ertsq.representation.uniform_grid import UniformGrid
+
+# Constructor parameters that are not saved: what to learn from, and how to build it.
+NOT_SAVED = frozenset({"self", "policy", "env", "device", "_init_setup_model"})
+# Constructor arguments the model keeps under another name.
+STORED_AS = {"stats_window_size": "_stats_window_size"}
+# Constructor arguments that may be scheduled: saved as numbers or SB3 schedules (sb3_ertsq.common.schedules).
+SCHEDULED = ("learning_rate", "exploration_rate")
+# Constructor arguments added after model files were first written, with the value that reproduces what an older
+# file's model did (which is not always the new default: older trees measured Δi in grid cells).
+ADDED_ARGUMENTS: dict[str, Any] = {
+    "exploration_fraction": None,
+    "exploration_initial_eps": 1.0,
+    "exploration_final_eps": None,
+    "terminal_variance_threshold": None,
+    "state_variance_units": "cells",
+    "delta_q_scale": "absolute",
+    "delta_q": "latest",
+    "planning_counts": "leaf",
+    "exploration_log": "log",
+}
+# The training counters a model file carries.
+COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "n_envs")
+
+
+def constructor_arguments(model: BaseAlgorithm) -> dict[str, Any]:
+    """The arguments that rebuild ``model`` with its constructor (hyperparameters and settings), as it holds them."""
+    names = [name for name in inspect.signature(type(model).__init__).parameters if name not in NOT_SAVED]
+    arguments = {name: getattr(model, STORED_AS.get(name, name)) for name in names}
+    for name in SCHEDULED:
+        arguments[name] = schedule_to_json(name, arguments[name], model._current_progress_remaining)
+    return arguments
+
+
+def file_data(model: BaseAlgorithm, grid: UniformGrid) -> dict[str, Any]:
+    """The JSON part of ``model``'s file (``grid``: its discrete(·))."""
+    return {
+        "algorithm": type(model).__name__,
+        "arguments": constructor_arguments(model),
+        "grid": {"bins": grid.bins.tolist(), "low": grid.low.tolist(), "high": grid.high.tolist()},
+        "observation_space": space_to_json(model.observation_space),
+        "action_space": space_to_json(model.action_space),
+        "counters": {name: getattr(model, name) for name in COUNTERS},
+        "progress_remaining": model._current_progress_remaining,
+        "episodes": list(model.ep_info_buffer or []),
+        "successes": list(model.ep_success_buffer or []),
+    }
+
+
+def read_source(source: str | pathlib.Path | io.IOBase) -> tuple[bytes, str]:
+    """The bytes of a model file given by path (``.zip`` added when missing, as ``save`` does) or open file."""
+    if isinstance(source, (str, pathlib.Path)):
+        path = pathlib.Path(source)
+        if not path.exists() and path.suffix == "":
+            path = path.with_suffix(".zip")
+        if not path.exists():
+            raise FileNotFoundError(f"no model file at {path}")
+        if path.is_dir():
+            raise IsADirectoryError(f"{path} is a directory, not a model file")
+        return path.read_bytes(), str(path)
+    raw = source.read()
+    if not isinstance(raw, bytes):
+        raise TypeError(f"a model file must be opened in binary mode, got {type(source).__name__}")
+    return raw, getattr(source, "name", "the given file")
+
+
+def saved_arguments(cls: type[BaseAlgorithm], file: ModelFile, origin: str) -> dict[str, Any]:
+    names = [name for name in inspect.signature(cls.__init__).parameters if name not in NOT_SAVED]
+    if not file.legacy:
+        arguments = file.data.get("arguments")
+        if not isinstance(arguments, dict):
+            raise DamagedModelFileError(f"{origin}: the file holds no constructor arguments")
+        unexpected = sorted(set(arguments) - set(names))
+        missing = sorted(set(names) - set(arguments) - set(ADDED_ARGUMENTS))
+        if unexpected or missing:
+            raise DamagedModelFileError(
+                f"{origin}: the constructor arguments of {cls.__name__} do not match "
+                f"(unexpected {unexpected}, missing {missing})"
+            )
+        arguments = {**{name: value for name, value in ADDED_ARGUMENTS.items() if name in names}, **arguments}
+        try:
+            return {name: schedule_from_json(name, value) if name in SCHEDULED else value for name, value in arguments.items()}
+        except ValueError as error:
+            raise DamagedModelFileError(f"{origin}: {error}") from error
+    # sb3_ertsq 0.1: the arguments are top-level entries (bounds, when pickled, are rebuilt from the grid)
+    data = file.data
+    arguments = {name: data[STORED_AS.get(name, name)] for name in names if STORED_AS.get(name, name) in data}
+    arguments.setdefault("bounds", [data["_grid_low"], data["_grid_high"]])
+    for name, value in ADDED_ARGUMENTS.items():
+        if name in names:
+            arguments.setdefault(name, value)
+    return arguments
+
+
+def saved_grid(file: ModelFile, origin: str) -> UniformGrid:
+    data = file.data
+    try:
+        if file.legacy:
+            return UniformGrid(data["_grid_bins"], data["_grid_low"], data["_grid_high"])
+        return UniformGrid(data["grid"]["bins"], data["grid"]["low"], data["grid"]["high"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise DamagedModelFileError(f"{origin}: no valid discretization grid ({error})") from error
+
+
+def saved_spaces(file: ModelFile, grid: UniformGrid, origin: str) -> tuple[spaces.Space, spaces.Space]:
+    if file.legacy:
+        # the spaces were pickled: rebuilt from the grid and the Q-table's width
+        n_actions = file.arrays["policy"]["q_table"].shape[1] if "q_table" in file.arrays["policy"] else 0
+        state = spaces.Box(grid.low, grid.high, dtype=np.float64)
+        return discretized_space(state, grid), spaces.Discrete(int(n_actions) or 1)
+    try:
+        return space_from_json(file.data["observation_space"]), space_from_json(file.data["action_space"])
+    except (KeyError, TypeError, ValueError) as error:
+        raise DamagedModelFileError(f"{origin}: the spaces are not valid ({error})") from error
+
+
+def restore_counters(model: BaseAlgorithm, file: ModelFile, origin: str) -> None:
+    """The training counters, progress and episode statistics of ``file`` into ``model`` (each checked)."""
+    data = file.data
+    counters = data if file.legacy else data.get("counters", {})
+    for name in COUNTERS:
+        value = counters.get(name, getattr(model, name, 0))
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise DamagedModelFileError(f"{origin}: the counter {name} = {value!r} is not a non-negative int")
+        setattr(model, name, value)
+    if model.n_envs < 1:
+        model.n_envs = 1
+    progress = data.get("_current_progress_remaining" if file.legacy else "progress_remaining", 1.0)
+    model._current_progress_remaining = float(progress) if isinstance(progress, (int, float)) else 1.0
+    episodes = [] if file.legacy else data.get("episodes", [])
+    if not isinstance(episodes, list) or not all(isinstance(e, dict) for e in episodes):
+        raise DamagedModelFileError(f"{origin}: the episode statistics are not a list of records")
+    model.ep_info_buffer = deque(episodes, maxlen=model._stats_window_size)
+    model.ep_success_buffer = deque([] if file.legacy else data.get("successes", []), maxlen=model._stats_window_size)

@@ -1,0 +1,185 @@
+"""Prioritized sweeping on the tree model: the paper's future work (section 5), PrioritizedERTSQ's step kernel.
+
+Prioritized sweeping (Moore & Atkeson 1993; Sutton & Barto 2018, section 8.4) plans where values are changing: a
+queue orders state-action pairs by the size of the update they would make, |r + γ max Q(s') − Q(s, a)|; each
+planning step pops the largest, updates it from the model, and queues the pairs the model says lead into the
+state whose value just moved (its *predecessors*), with their own update sizes. What changes here:
+
+- **Continuous states.** Q is over the cells of discrete(·), the model over continuous states. A queued pair is a
+  state of I_R (a row) and an action, the unit ERTS-Q plans from (Algorithm 4), keyed ``row * A + action``.
+- **A learned tree, not a table.** The tree predicts i + μ for (i, a) but cannot be inverted, so predecessors come
+  from experience and are checked with the model: each real transition i_t --a_t--> i_{t+1} files (row of i_t,
+  a_t) under the cell discrete(i_{t+1}) (up to ``predecessors_per_cell`` per cell, the newest replacing the
+  oldest). When a pair of cell s is updated, each filed predecessor is predicted again by the tree; if the tree
+  still says it leads to s, its update size is computed from that prediction and it is queued when above θ.
+- **Priorities from the model.** A real step queues its own pair with the |δ| of its real update (the error the
+  model can still spread); a popped pair is updated from the tree's prediction (eq. 14-17, as ERTS-Q does).
+- **An empty queue** (nothing above θ: early on, or once values settle) falls back to ERTS-Q's planning update with
+  eq. 13, so PrioritizedERTSQ never plans less than ERTS-Q.
+
+I_R replaces rows once full (a reservoir); a queued or filed key then names the row's new state, which is
+harmless: its priority is recomputed from the model whenever it is used.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba as nb
+from numba.experimental import structref
+
+from sb3_ertsq.common.kernels import advance, epsilon_greedy, q_target, real_updates_tracking, step_fault
+from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.models.component import component_fields
+from sb3_ertsq.models.state_memory import SIZE as STORED_STATES
+from sb3_ertsq.models.state_memory import StateMemory
+from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.planning.tree_planning import (
+    PLAN_ACCUMULATED,
+    TRANSIENT_FIELDS,
+    learn_transition,
+    planning_update,
+    recorded_state_leaf,
+    simulated_next_cell,
+    simulated_update,
+)
+from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_pop, heap_push
+from sb3_ertsq.representation.uniform_grid import cell_of
+
+# The queue's and the predecessors' arrays (learner state, saved with the model).
+SWEEP_FIELDS = (
+    "queue_keys",
+    "queue_priorities",
+    "queue_position",
+    "queue_meta",
+    "predecessors",
+    "predecessor_count",
+    "sweep_stats",
+)
+# sweep_stats: pops (planning updates drawn from the queue), pushes (insertions or raised priorities)
+SWEEP_POPS = 0
+SWEEP_PUSHES = 1
+N_SWEEP_STATS = 2
+
+
+@structref.register
+class PrioritizedPlanningArraysType(KernelArraysType):
+    pass
+
+
+class PrioritizedPlanningArrays(structref.StructRefProxy):
+    """:class:`~sb3_ertsq.planning.tree_planning.TreePlanningArrays` plus the priority queue and the predecessors."""
+
+
+define_kernel_arrays(
+    PrioritizedPlanningArrays,
+    PrioritizedPlanningArraysType,
+    (
+        *component_fields("tree", TreeModel),
+        *component_fields("recorded_states", StateMemory),
+        "delta_q",
+        "cell_plan_counts",
+        *SWEEP_FIELDS,
+        *TRANSIENT_FIELDS,
+    ),
+)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def queue_pair(a: Any, key: int, priority: float) -> None:
+    heap_push(a.queue_keys, a.queue_priorities, a.queue_position, a.queue_meta, key, priority)
+    a.sweep_stats[SWEEP_PUSHES] += 1
+
+
+@nb.njit(cache=True, error_model="numpy")
+def file_predecessor(a: Any, cell: int, key: int) -> None:
+    """(row, action) ``key`` led into ``cell``: keep it among the cell's newest ``predecessors.shape[1]``."""
+    slots = a.predecessors.shape[1]
+    filled = min(a.predecessor_count[cell], slots)
+    for j in range(filled):
+        if a.predecessors[cell, j] == key:
+            return
+    a.predecessors[cell, a.predecessor_count[cell] % slots] = key
+    a.predecessor_count[cell] += 1
+
+
+@nb.njit(cache=True, error_model="numpy")
+def queue_predecessors(a: Any, s: int, gamma: float, threshold: float) -> None:
+    """Queue the filed predecessors of cell ``s`` that the tree still predicts to lead into s, by the size of the
+    update the prediction would make now (when above θ)."""
+    n_actions = a.q.shape[1]
+    n_rows = a.recorded_states_meta[STORED_STATES]
+    filled = min(a.predecessor_count[s], a.predecessors.shape[1])
+    for j in range(filled):
+        key = a.predecessors[s, j]
+        row, action = key // n_actions, key % n_actions
+        if row >= n_rows:
+            continue
+        leaf = recorded_state_leaf(a, row)
+        known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
+        if not known or s_next != s:
+            continue
+        s_row = cell_of(a.recorded_states_rows[row], a.grid_low, a.grid_high, a.grid_bins)
+        priority = abs(q_target(a.q, reward, s_next, terminal, gamma) - a.q[s_row, action])
+        if priority > threshold:
+            queue_pair(a, key, priority)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def sweep_update(a: Any, rule: int, learning_rate: float, gamma: float, threshold: float) -> bool:
+    """One planning update from the queue: pop the largest pair, update it from the tree's prediction (Algorithm 4,
+    steps 4-6), queue its cell's predecessors. False when the update would make Q non-finite (not applied)."""
+    key, _ = heap_pop(a.queue_keys, a.queue_priorities, a.queue_position, a.queue_meta)
+    n_actions = a.q.shape[1]
+    row, action = key // n_actions, key % n_actions
+    leaf = recorded_state_leaf(a, row)
+    s = cell_of(a.recorded_states_rows[row], a.grid_low, a.grid_high, a.grid_bins)
+    a.sweep_stats[SWEEP_POPS] += 1
+    if not simulated_update(a, row, leaf, s, action, learning_rate, gamma, rule):
+        return False
+    queue_predecessors(a, s, gamma, threshold)
+    return True
+
+
+@nb.njit(cache=True, error_model="numpy")
+def prioritized_step(
+    a: Any,
+    rule: int,
+    planning_steps: int,
+    learning_rate: float,
+    gamma: float,
+    exploration_rate: float,
+    exploration_weight: float,
+    unvisited_count: float,
+    threshold: float,
+) -> int:
+    """One real step of PrioritizedERTSQ over a :class:`PrioritizedPlanningArrays`; a fault code or 0."""
+    fault = step_fault(a, learning_rate, gamma)
+    if fault:
+        return fault
+    # Algorithm 2, step 6: eq. 3 on the real transitions; |δ| of each is kept in delta_q (its priority; with
+    # delta_q="accumulated", the error the pair gathered since it was last planned)
+    real_updates_tracking(a, learning_rate, gamma, (rule & PLAN_ACCUMULATED) != 0)
+    n_actions = a.q.shape[1]
+    for k in range(a.state.shape[0]):
+        # steps 4 and 7, then the pair is filed as a predecessor of the cell it led into, and queued
+        row = learn_transition(a, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
+        if row < 0:
+            continue
+        key = row * n_actions + a.actions[k]
+        file_predecessor(a, a.next_cell[k], key)
+        priority = a.delta_q[a.cell[k], a.actions[k]]
+        if priority > threshold:
+            queue_pair(a, key, priority)
+    # step 8: T planning updates per real step, from the queue while it holds pairs, else eq. 13
+    for _ in range(planning_steps * a.state.shape[0]):
+        if a.queue_meta[SIZE] > 0:
+            ok = sweep_update(a, rule, learning_rate, gamma, threshold)
+        else:
+            ok = planning_update(a, rule, learning_rate, gamma, exploration_weight, unvisited_count)
+        if not ok:
+            return NON_FINITE_PLANNING_UPDATE
+    advance(a)
+    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    return OK
