@@ -3,8 +3,8 @@
 - Entering a step kernel: every algorithm's compiled step, bound to its real arrays (one StructRef) by ``bind_kernel``
   (the exact signature's entry point), against the same call through numba's dispatcher (type dispatch per call).
 - The tree model's kernels in an njit loop over recorded mountain-car transitions (40 x 40 grid, the paper's Table I
-  thresholds): ``tree_insert`` against the same steps spelled out in the caller (``tree_add_sample``,
-  ``tree_split_key``, ``tree_try_split``), lookup + prediction, and I_R's ``state_memory_record``.
+  thresholds), each taking the tree's StructRef: ``tree_insert`` against the same steps spelled out in the caller
+  (``tree_add_sample``, ``tree_split_key``, ``tree_try_split``), lookup + prediction, and I_R's ``state_memory_record``.
 
 Each case is timed ``--repeats`` times, the cases interleaved; the report gives medians in ns per call.
 
@@ -59,9 +59,7 @@ def step_kernel_calls(algo: str, calls: int) -> dict[str, Callable[[], float]]:
     actions = np.zeros(source.n_envs, dtype=np.int64)
     source.step_transitions(actions)
     entry = model._bind_kernel(source, state, cell, actions)
-    kernel, hyperparameters = model._step_kernel()
-    struct = entry.args[0]
-    dispatched = functools.partial(kernel, struct, *hyperparameters)
+    dispatched = functools.partial(model._step_kernel(), entry.args[0])
 
     def timer(call: Callable[[], int]) -> Callable[[], float]:
         def run() -> float:
@@ -93,29 +91,19 @@ def recorded_transitions(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
 @nb.njit(error_model="numpy")
 def _insert_loop(tree: Any, states: Any, actions: Any, next_states: Any, rewards: Any, terminals: Any) -> int:
-    node_int, node_float, leaf_stats, sample_int, sample_float, meta, params = tree
     splits = 0
     for k in range(states.shape[0]):
-        splits += tree_insert(
-            node_int, node_float, leaf_stats, sample_int, sample_float, meta, params,
-            states[k], actions[k], next_states[k], rewards[k], terminals[k],
-        )  # fmt: skip
+        splits += tree_insert(tree, states[k], actions[k], next_states[k], rewards[k], terminals[k])
     return splits
 
 
 @nb.njit(error_model="numpy")
 def _spelled_out_loop(tree: Any, states: Any, actions: Any, next_states: Any, rewards: Any, terminals: Any) -> int:
-    node_int, node_float, leaf_stats, sample_int, sample_float, meta, params = tree
     splits = 0
     for k in range(states.shape[0]):
-        leaf = tree_add_sample(
-            node_int, node_float, leaf_stats, sample_int, sample_float, meta, params,
-            states[k], actions[k], next_states[k], rewards[k], terminals[k],
-        )  # fmt: skip
-        if tree_split_key(leaf_stats, params, leaf, actions[k]) >= 0:
-            splits += tree_try_split(
-                node_int, node_float, leaf_stats, sample_int, sample_float, meta, params, leaf, actions[k]
-            )
+        leaf = tree_add_sample(tree, states[k], actions[k], next_states[k], rewards[k], terminals[k])
+        if tree_split_key(tree.leaf_stats, tree.params, leaf, actions[k]) >= 0:
+            splits += tree_try_split(tree, leaf, actions[k])
     return splits
 
 
@@ -123,17 +111,17 @@ def _spelled_out_loop(tree: Any, states: Any, actions: Any, next_states: Any, re
 def _predict_loop(tree: Any, states: Any, actions: Any, mu: Any) -> float:
     total = 0.0
     for k in range(states.shape[0]):
-        leaf = tree_lookup(tree[0], tree[1], states[k])
-        known, reward, _ = tree_predict_leaf(tree[2], tree[6], leaf, actions[k], mu)
+        leaf = tree_lookup(tree, states[k])
+        known, reward, _ = tree_predict_leaf(tree, leaf, actions[k], mu)
         total += reward if known else 0.0
     return total
 
 
 @nb.njit(error_model="numpy")
-def _record_loop(rows: Any, table: Any, meta: Any, states: Any, rng: Any) -> int:
+def _record_loop(memory: Any, states: Any, rng: Any) -> int:
     total = 0
     for k in range(states.shape[0]):
-        total += state_memory_record(rows, table, meta, states[k], rng)
+        total += state_memory_record(memory, states[k], rng)
     return total
 
 
@@ -143,8 +131,8 @@ def tree_kernel_timers(n: int) -> dict[str, Callable[[], float]]:
     model: Any = ALGORITHMS["ertsq"](ENV_ID, seed=0, **paper_hyperparams("ertsq", ENV_ID))
     config = model.tree_model.config
 
-    def fresh() -> tuple[np.ndarray, ...]:
-        return tuple(TreeModel(**config).arrays().values())
+    def fresh() -> Any:
+        return TreeModel(**config).struct()
 
     def timed(loop: Callable[..., Any], *args: Any) -> float:
         start = time.perf_counter()
@@ -159,7 +147,7 @@ def tree_kernel_timers(n: int) -> dict[str, Callable[[], float]]:
             _spelled_out_loop, fresh(), states, actions, next_states, rewards, terminals
         ),
         "tree_lookup + tree_predict_leaf (grown tree)": lambda: timed(_predict_loop, grown, states, actions, np.zeros(2)),
-        "state_memory_record": lambda: timed(_record_loop, *StateMemory(2, 100_000).arrays().values(), states, seed_state(0)),
+        "state_memory_record": lambda: timed(_record_loop, StateMemory(2, 100_000).struct(), states, seed_state(0)),
     }
 
 

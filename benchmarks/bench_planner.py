@@ -71,8 +71,9 @@ def speed(rounds: int, scale: float) -> tuple[list[str], list[str]]:
                 start = time.perf_counter()
                 model.learn(steps, reset_num_timesteps=False)
                 this_round[mode] = steps / (time.perf_counter() - start)
-                if model._planner is not None:
-                    extra[mode].append(model._planner.statistics())
+                planner = model._session.planner if model._session is not None else None
+                if planner is not None:
+                    extra[mode].append(planner.statistics())
             for mode in MODES:
                 rates[mode].append(this_round[mode])
                 ratios[mode].append(this_round[mode] / this_round["inline"])

@@ -29,7 +29,7 @@ from typing import Any
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.core.numba_cache import install
-from sb3_ertsq.planning.tree_planning import TreeModelAlgorithm
+from sb3_ertsq.planning.tree_algorithm import TreeModelAlgorithm
 
 # the built-in envs (their kernels are the same for both; both are run so that either id is warm)
 BUILT_IN_ENVS = ("MountainCarEnv-v0", "MazeEnv-v0")

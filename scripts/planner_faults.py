@@ -33,13 +33,13 @@ TRIAL = textwrap.dedent(
     """
     import json, os, random, signal, sys, threading, time
     from sb3_ertsq import ERTSQ
-    from sb3_ertsq.planning.process.planner import PlannerError
+    from sb3_ertsq.planning.process.protocol import PlannerError
 
     mode, sig, seed, folder = sys.argv[1], getattr(signal, sys.argv[2]), int(sys.argv[3]), sys.argv[4]
     if __name__ == "__main__":
         model = ERTSQ("MazeEnv-v0", seed=seed, planning_steps=15, planner=mode, planner_timeout=2.0)
         model.learn(1000)  # the planner is up and its kernels are loaded
-        pid = model._planner.process.pid
+        pid = model.planner_process.pid
         delay = random.Random(seed).uniform(0.0, 1.0)
         sent = []
         def fire():
@@ -59,7 +59,7 @@ TRIAL = textwrap.dedent(
                 os.kill(pid, signal.SIGCONT)
             except ProcessLookupError:
                 pass
-        result["planner_alive_after"] = model._planner is not None
+        result["planner_alive_after"] = model.planner_process is not None
         path = os.path.join(folder, "after.zip")
         model.save(path)
         again = ERTSQ.load(path, env="MazeEnv-v0", planner="inline")

@@ -15,18 +15,17 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+from planning_arrays import step_struct_of
 from stable_baselines3.common.callbacks import BaseCallback, StopTrainingOnMaxEpisodes
 
 from sb3_ertsq import ERTSQ, DynaQ, ERQLearning, QLearning, TreeDynaQ
-from sb3_ertsq.core.rng import seed_state
-from sb3_ertsq.core.structs import make_kernel_arrays
 from sb3_ertsq.experiment import PAPER_PROTOCOL, paper_hyperparams
 from sb3_ertsq.experiment.protocol import episodes_to_threshold, run_round
 from sb3_ertsq.models.state_memory import StateMemory
 from sb3_ertsq.models.tree.kernels import tree_split_key
 from sb3_ertsq.models.tree.layout import LEFT, PARENT, PLAN_COUNT, PLAN_COUNT_A, RIGHT, RING_POS, S_ACTION, S_LEAF
 from sb3_ertsq.models.tree.model import TreeModel
-from sb3_ertsq.planning.tree_planning import TreePlanningArrays, simulated_update
+from sb3_ertsq.planning.tree_planning import simulated_update
 
 MOUNTAIN_CAR, MAZE = "MountainCarEnv-v0", "MazeEnv-v0"
 PLANNERS = (
@@ -304,26 +303,9 @@ def test_simulated_update_is_eq17_then_eq3() -> None:
     model = ERTSQ(MOUNTAIN_CAR, seed=9, **paper_hyperparams("ertsq", MOUNTAIN_CAR)).learn(3000)
     tree, memory, grid = model.tree_model, model.recorded_states, model.grid
     samples = tree.samples()
-    q = model.q_table.copy()
-    arrays = {
-        **{f"tree_{name}": array.copy() for name, array in tree.arrays().items()},
-        **{f"recorded_states_{name}": array.copy() for name, array in memory.arrays().items()},
-        "q": q,
-        "rng": seed_state(0),
-        "stats": np.zeros(4),
-        "delta_q": np.zeros_like(q),
-        "leaf_cache": np.zeros(memory.capacity, dtype=np.int64),
-        "grid_low": grid.low,
-        "grid_high": grid.high,
-        "grid_bins": grid.bins,
-        "mu": np.zeros(grid.n_dims),
-        "next_point": np.zeros(grid.n_dims),
-        "predicted_delta_q": np.zeros(tree.n_actions),
-        "cell_plan_counts": np.zeros((1, 1 + tree.n_actions), dtype=np.int64),
-        **{name: np.zeros(1) for name in ("state", "cell", "actions", "next_state", "next_cell")},
-        **{name: np.zeros(1) for name in ("reset_state", "reset_cell", "rewards", "terminated")},
-    }
-    struct = make_kernel_arrays(TreePlanningArrays, arrays)
+    # the model's own step StructRef, over its live arrays
+    arrays, struct, record = step_struct_of(model)
+    q = arrays["q"]
     checked = 0
     for row in range(0, len(memory), 97):
         point = memory.rows[row]
@@ -338,7 +320,7 @@ def test_simulated_update_is_eq17_then_eq3() -> None:
             s_next = grid.cell(np.clip(point + mu, grid.low, grid.high))
             target = reward + (0.0 if terminal else model.gamma * q[s_next].max())
             expected = q[s, action] + model.beta * (target - q[s, action])
-            assert simulated_update(struct, row, leaf, s, action, model.beta, model.gamma)
+            assert simulated_update(struct, record[0], row, leaf, s, action)
             assert q[s, action] == pytest.approx(expected, rel=1e-9, abs=1e-12)
             assert arrays["tree_node_int"][leaf, PLAN_COUNT_A + action] == before + 1
             checked += 1

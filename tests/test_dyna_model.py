@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -65,7 +66,7 @@ def test_planning_draws_all_and_only_observed_pairs() -> None:
     """model_sample returns only observed (s, a) pairs and, over enough draws, every one of them."""
     model = _lopsided_model()
     rng = seed_state(1)
-    drawn = {model_sample(model.actions, model.states, rng) for _ in range(2000)}
+    drawn = {model_sample(model.struct(), rng) for _ in range(2000)}
     assert drawn == {(0, 0), (0, 1), (0, 2), (0, 3), (2, 1)}
 
 
@@ -76,7 +77,7 @@ def test_planning_draw_is_uniform_over_states_then_actions() -> None:
     n = 40_000
     counts: dict[tuple[int, int], int] = {}
     for _ in range(n):
-        pair = model_sample(model.actions, model.states, rng)
+        pair = model_sample(model.struct(), rng)
         counts[pair] = counts.get(pair, 0) + 1
     # uniform over states then actions: 1/2 for (2, 1), 1/8 for each (0, a); binomial sd below 0.0025
     assert abs(counts[(2, 1)] / n - 0.5) < 0.01
@@ -90,8 +91,8 @@ def test_empty_model_plans_nothing() -> None:
     rng = seed_state(0)
     before = rng.copy()
     q = np.ones((3, 2))
-    assert model_sample(model.actions, model.states, rng) == (-1, -1)
-    assert model_plan(q, *model.arrays().values(), 10, 0.5, 0.9, rng) == 0.0
+    assert model_sample(model.struct(), rng) == (-1, -1)
+    assert model_plan(q, model.struct(), 10, 0.5, 0.9, rng) == 0.0
     assert np.array_equal(rng, before) and np.all(q == 1.0)
 
 
@@ -102,10 +103,10 @@ def test_plan_is_sample_then_eq3_backup() -> None:
     rng = seed_state(9)
     q = np.random.default_rng(1).normal(size=(4, 4))
     q_reference, rng_reference = q.copy(), rng.copy()
-    total = model_plan(q, *model.arrays().values(), 30, 0.4, 0.7, rng)
+    total = model_plan(q, model.struct(), 30, 0.4, 0.7, rng)
     expected_total = 0.0
     for _ in range(30):
-        s, a = model_sample(model.actions, model.states, rng_reference)
+        s, a = model_sample(model.struct(), rng_reference)
         s_next, r, terminal = model.predict(s, a)
         # eq. 3 by hand
         td_error = r + (0.0 if terminal else 0.7 * q_reference[s_next].max()) - q_reference[s, a]
@@ -142,13 +143,13 @@ def test_planning_converges_to_discounted_chain_values(gamma: float) -> None:
     if gamma == 0.5:
         assert np.array_equal(expected[:k], 0.5 ** np.arange(k - 1, -1, -1))
     for _ in range(10_000):
-        model_plan(q, *model.arrays().values(), 1, 1.0, gamma, rng)
+        model_plan(q, model.struct(), 1, 1.0, gamma, rng)
         # each update copies r + gamma Q(s+1) exactly: a value is 0 until its successor is right, then right for good
         assert np.all((q[:, 0] == 0.0) | (q[:, 0] == expected))
         if np.array_equal(q[:, 0], expected):
             break
     assert np.array_equal(q[:, 0], expected)
-    assert model_plan(q, *model.arrays().values(), 50, 1.0, gamma, rng) == 0.0
+    assert model_plan(q, model.struct(), 50, 1.0, gamma, rng) == 0.0
 
 
 @pytest.mark.parametrize("n_sweeps", [0, 1, 3, 7])
@@ -158,28 +159,20 @@ def test_n_forward_sweeps_propagate_value_n_states_back(n_sweeps: int) -> None:
     model, q = _chain(k), np.zeros((k + 1, 1))
     for _ in range(n_sweeps):
         for s in model.observed_states():
-            model_backup(q, model.transitions, model.rewards, s, 0, 1.0, gamma)
+            model_backup(q, model.struct(), s, 0, 1.0, gamma)
     expected = _discounts(gamma, k)
     expected[: k - n_sweeps] = 0.0
     assert np.array_equal(q[:, 0], expected)
 
 
 @nb.njit(cache=True)
-def _kernel(
-    q: np.ndarray,
-    transitions: np.ndarray,
-    rewards: np.ndarray,
-    actions: np.ndarray,
-    states: np.ndarray,
-    rng: np.ndarray,
-    n_steps: int,
-) -> float:
+def _kernel(q: np.ndarray, model: Any, rng: np.ndarray, n_steps: int) -> float:
     total = 0.0
     for _ in range(n_steps):
         s, a = randint(rng, q.shape[0]), randint(rng, q.shape[1])
-        model_update(transitions, rewards, actions, states, s, a, (s + a) % q.shape[0], 1.0 if s == 0 else 0.0, s == 0)
-        total += model_plan(q, transitions, rewards, actions, states, 5, 0.5, 0.9, rng)
-        model_sample(actions, states, rng)
+        model_update(model, s, a, (s + a) % q.shape[0], 1.0 if s == 0 else 0.0, s == 0)
+        total += model_plan(q, model, 5, 0.5, 0.9, rng)
+        model_sample(model, rng)
     return total
 
 
@@ -187,12 +180,12 @@ def test_callable_from_njit_and_round_trip() -> None:
     """The njit functions compose inside another njit kernel; from_arrays of copies continues bit-identically."""
     model = DynaModel(7, 3)
     q, rng = np.zeros((7, 3)), seed_state(5)
-    _kernel(q, *model.arrays().values(), rng, 40)
+    _kernel(q, model.struct(), rng, 40)
     restored = DynaModel.from_arrays(model.arrays(), **model.config)
     assert restored.n_observed_pairs == model.n_observed_pairs > 0
     q_copy, rng_copy = q.copy(), rng.copy()
-    _kernel(q, *model.arrays().values(), rng, 30)
-    _kernel(q_copy, *restored.arrays().values(), rng_copy, 30)
+    _kernel(q, model.struct(), rng, 30)
+    _kernel(q_copy, restored.struct(), rng_copy, 30)
     for original, copy in zip(model.arrays().values(), restored.arrays().values(), strict=True):
         assert np.array_equal(original, copy)
     assert np.array_equal(q, q_copy)

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from planning_arrays import kernel_arrays_of
+from planning_arrays import step_struct_of
 
 from sb3_ertsq import ERTSQ
 from sb3_ertsq.common.kernels import STAT_PLANNING_UPDATES, q_target
@@ -23,13 +23,16 @@ ENV = "MountainCarEnv-v0"
 
 
 def learnt(**kwargs):
-    """A model that has learnt 3,000 steps (a split tree, a full I_R), its kernel arrays and their StructRef."""
+    """A model that has learnt 3,000 steps (a split tree, a full I_R), its step's values, their StructRef and its
+    hyperparameters' record."""
     model = ERTSQ(ENV, seed=0, **kwargs).learn(3_000)
-    return (model, *kernel_arrays_of(model))
+    return (model, *step_struct_of(model))
 
 
-def plan_once(model, struct, lam, nu=0.5):
-    return planning_update(struct, model.planning_rule, 0.5, model.gamma, lam, nu)
+def plan_once(model, struct, record, lam, nu=0.5):
+    """One planning update with β = 0.5, λ = ``lam`` and ν = ``nu`` (the model's reading of eq. 13 otherwise)."""
+    record["learning_rate"], record["exploration_weight"], record["unvisited_count"] = 0.5, lam, nu
+    return planning_update(struct, record[0])
 
 
 def planned_leaf_action(before, after):
@@ -41,7 +44,9 @@ def planned_leaf_action(before, after):
 
 def test_the_default_reading_is_latest_leaf_log():
     model = ERTSQ(ENV)
-    assert (model.delta_q, model.planning_counts, model.exploration_log, model.planning_rule) == ("latest", "leaf", "log", 0)
+    assert (model.delta_q, model.planning_counts, model.exploration_log) == ("latest", "leaf", "log")
+    rule = model._planning_rule()
+    assert (rule["delta_q"], rule["counts_per_cell"], rule["log1p"], rule["relative_delta_q"]) == (0, False, False, False)
 
 
 def test_accumulated_delta_q_sums_real_updates_and_planning_resets_it():
@@ -53,13 +58,13 @@ def test_accumulated_delta_q_sums_real_updates_and_planning_resets_it():
     dq_latest, dq_summed = latest.learner_state.view("delta_q"), summed.learner_state.view("delta_q")
     assert np.all(dq_summed >= dq_latest - 1e-12) and np.sum(dq_summed > dq_latest + 1e-9) > 10
 
-    model, arrays, struct = learnt(delta_q="accumulated")
+    model, arrays, struct, record = learnt(delta_q="accumulated")
     delta_q, stats = arrays["delta_q"], arrays["stats"]
     reset = 0
     for _ in range(20):
         delta_q[:] = 1.0
         updates = stats[STAT_PLANNING_UPDATES]
-        assert plan_once(model, struct, lam=0.0)
+        assert plan_once(model, struct, record, lam=0.0)
         made = stats[STAT_PLANNING_UPDATES] > updates  # the leaf knew the action: a Q-update was made
         assert np.count_nonzero(delta_q != 1.0) == (1 if made else 0)
         if made:
@@ -71,14 +76,14 @@ def test_accumulated_delta_q_sums_real_updates_and_planning_resets_it():
 def test_predicted_delta_q_picks_the_action_with_the_largest_predicted_error():
     """λ = 0: the action is argmax_a |r̄ + γ max Q(s') - Q(s, a)| over the tree's predictions for the drawn state,
     whatever the stored ΔQ says (which here favours action 0 strongly)."""
-    model, arrays, struct = learnt(delta_q="predicted")
+    model, arrays, struct, record = learnt(delta_q="predicted")
     tree, grid = model.tree_model, model.grid
     decided = 0
     for _ in range(40):
         arrays["delta_q"][:] = 0.0
         arrays["delta_q"][:, 0] = 1e6
         # the state the update will draw: the PRNG's next draw from I_R, as state_memory_draw makes it
-        row = arrays["recorded_states_rows"][state_memory_draw(arrays["recorded_states_meta"], arrays["rng"].copy())]
+        row = arrays["recorded_states_rows"][state_memory_draw(arrays["recorded_states"], arrays["rng"].copy())]
         q = arrays["q"].copy()
         s = cell_of(row, grid.low, grid.high, grid.bins)
         errors = []
@@ -88,7 +93,7 @@ def test_predicted_delta_q_picks_the_action_with_the_largest_predicted_error():
             s_next = cell_of(point, grid.low, grid.high, grid.bins)
             errors.append(abs(q_target(q, reward, s_next, terminal, model.gamma) - q[s, b]) if known else 0.0)
         before = arrays["tree_node_int"].copy()
-        assert plan_once(model, struct, lam=0.0)
+        assert plan_once(model, struct, record, lam=0.0)
         _, action = planned_leaf_action(before, arrays["tree_node_int"])
         ranked = sorted(errors)
         if ranked[-1] > ranked[-2] + 1e-12:
@@ -100,26 +105,26 @@ def test_predicted_delta_q_picks_the_action_with_the_largest_predicted_error():
 def test_cell_counts_decide_where_leaf_counts_would_not():
     """λ = 1 (the bonus alone): per-cell counts that leave action 1 unplanned pick action 1, while the leaf counts
     (which leave action 0 unplanned) are not read; the cell's counts go up by one."""
-    model, arrays, struct = learnt(planning_counts="cell")
+    model, arrays, struct, record = learnt(planning_counts="cell")
     cell_counts, node_int = arrays["cell_plan_counts"], arrays["tree_node_int"]
     assert cell_counts.shape == (model.grid.n_cells, 4)
     for _ in range(10):
         cell_counts[:] = [10, 5, 0, 5]
         node_int[:, PLAN_COUNT] = 10
         node_int[:, PLAN_COUNT_A : PLAN_COUNT_A + 3] = [0, 5, 5]
-        assert plan_once(model, struct, lam=1.0)
+        assert plan_once(model, struct, record, lam=1.0)
         raised = np.argwhere(cell_counts != [10, 5, 0, 5])
         assert len(raised) == 2 and raised[0, 1] == 0 and raised[1, 1] == 2  # total and action 1 of one cell
 
 
 def test_leaf_counts_are_the_default():
-    model, arrays, struct = learnt()
+    model, arrays, struct, record = learnt()
     node_int = arrays["tree_node_int"]
     assert arrays["cell_plan_counts"].shape == (1, 4)
     node_int[:, PLAN_COUNT] = 10
     node_int[:, PLAN_COUNT_A : PLAN_COUNT_A + 3] = [0, 5, 5]
     before = node_int.copy()
-    assert plan_once(model, struct, lam=1.0)
+    assert plan_once(model, struct, record, lam=1.0)
     assert planned_leaf_action(before, node_int)[1] == 0
 
 
@@ -127,14 +132,14 @@ def test_leaf_counts_are_the_default():
 def test_log1p_gives_a_bonus_from_the_first_planning_update(reading, bonus_at_one):
     """C_Node(i) = 1: log 1 = 0 leaves ΔQ to decide (action 0); log(1 + 1) gives the unplanned actions a bonus
     λ sqrt(log 2 / ν) that outweighs (1 - λ)|ΔQ| + λ sqrt(log 2 / 1)."""
-    model, arrays, struct = learnt(exploration_log=reading)
+    model, arrays, struct, record = learnt(exploration_log=reading)
     node_int = arrays["tree_node_int"]
     for _ in range(10):
         arrays["delta_q"][:] = [1.0, 0.0, 0.0]
         node_int[:, PLAN_COUNT] = 1
         node_int[:, PLAN_COUNT_A : PLAN_COUNT_A + 3] = [1, 0, 0]
         before = node_int.copy()
-        assert plan_once(model, struct, lam=0.9)
+        assert plan_once(model, struct, record, lam=0.9)
         _, action = planned_leaf_action(before, node_int)
         assert (action != 0) == bonus_at_one
 
@@ -168,7 +173,7 @@ def test_each_reading_saves_and_loads(tmp_path, reading):
     model.save(tmp_path / "m.zip")
     loaded = ERTSQ.load(tmp_path / "m.zip", env=ENV)
     assert {key: getattr(loaded, key) for key in reading} == reading
-    assert loaded.planning_rule == model.planning_rule
+    assert loaded._planning_rule() == model._planning_rule()
     for name in ("delta_q", "cell_plan_counts"):
         np.testing.assert_array_equal(loaded.learner_state.view(name), model.learner_state.view(name))
     loaded.learn(500)  # and it goes on learning with its reading

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -84,7 +85,7 @@ def test_sampling_draws_all_and_only_stored(replacement: str) -> None:
     table = ExperienceTable(10, replacement)
     fill(table, [(k, 0, k, float(k), False) for k in range(7)])
     rng = seed_state(3)
-    draws = np.array([table_sample(table.counters, rng) for _ in range(7000)])
+    draws = np.array([table_sample(table.struct(), rng) for _ in range(7000)])
     counts = np.bincount(draws, minlength=10)
     assert counts[7:].sum() == 0
     assert np.all(np.abs(counts[:7] - 1000) < 150)
@@ -96,8 +97,8 @@ def test_sampling_an_empty_table_draws_nothing() -> None:
     rng = seed_state(0)
     before = rng.copy()
     q = np.ones((3, 2))
-    assert table_sample(table.counters, rng) == -1
-    assert table_replay(q, table.transitions, table.rewards, table.counters, 5, 0.5, 0.9, rng) == 0.0
+    assert table_sample(table.struct(), rng) == -1
+    assert table_replay(q, table.struct(), 5, 0.5, 0.9, rng) == 0.0
     assert np.array_equal(rng, before) and np.all(q == 1.0)
 
 
@@ -109,10 +110,10 @@ def test_replay_is_eq3_on_uniform_draws() -> None:
     q_reference = np.random.default_rng(0).normal(size=(3, 2))
     q = q_reference.copy()
     rng_reference = rng.copy()
-    total = table_replay(q, table.transitions, table.rewards, table.counters, 25, 0.3, 0.8, rng)
+    total = table_replay(q, table.struct(), 25, 0.3, 0.8, rng)
     expected_total = 0.0
     for _ in range(25):
-        s, a, s_next, r, terminal = table.experience(table_sample(table.counters, rng_reference))
+        s, a, s_next, r, terminal = table.experience(table_sample(table.struct(), rng_reference))
         # eq. 3 by hand
         target = r + (0.0 if terminal else 0.8 * q_reference[s_next].max())
         td_error = target - q_reference[s, a]
@@ -129,26 +130,18 @@ def test_replay_terminal_drops_bootstrap() -> None:
         table = ExperienceTable(2, "time")
         table.add(0, 0, 1, 1.0, terminal)
         q = np.array([[0.0, 0.0], [4.0, 2.0]])
-        assert table_replay(q, table.transitions, table.rewards, table.counters, 1, 0.5, 0.5, seed_state(0)) == expected_td
+        assert table_replay(q, table.struct(), 1, 0.5, 0.5, seed_state(0)) == expected_td
         assert q[0, 0] == expected_q
 
 
 @nb.njit(cache=True)
-def _kernel(
-    q: np.ndarray,
-    transitions: np.ndarray,
-    rewards: np.ndarray,
-    heap: np.ndarray,
-    counters: np.ndarray,
-    rng: np.ndarray,
-    n_steps: int,
-) -> float:
+def _kernel(q: np.ndarray, table: Any, rng: np.ndarray, n_steps: int) -> float:
     total = 0.0
     for _ in range(n_steps):
         s, a = randint(rng, q.shape[0]), randint(rng, q.shape[1])
-        table_add(transitions, rewards, heap, counters, s, a, (s + 1) % q.shape[0], 1.0 if s == 0 else 0.0, s == 0)
-        total += table_replay(q, transitions, rewards, counters, 5, 0.5, 0.9, rng)
-        table_sample(counters, rng)
+        table_add(table, s, a, (s + 1) % q.shape[0], 1.0 if s == 0 else 0.0, s == 0)
+        total += table_replay(q, table, 5, 0.5, 0.9, rng)
+        table_sample(table, rng)
     return total
 
 
@@ -157,7 +150,7 @@ def test_callable_from_njit_and_round_trip(replacement: str) -> None:
     """The njit functions compose inside another njit kernel; from_arrays of copies continues bit-identically."""
     table = ExperienceTable(16, replacement)
     q, rng = np.zeros((6, 2)), seed_state(5)
-    _kernel(q, *table.arrays().values(), rng, 50)
+    _kernel(q, table.struct(), rng, 50)
     transitions, rewards, heap, counters = (array.copy() for array in table.arrays().values())
     restored = ExperienceTable.from_arrays(
         {"transitions": transitions, "rewards": rewards, "heap": heap, "counters": counters},
@@ -168,8 +161,8 @@ def test_callable_from_njit_and_round_trip(replacement: str) -> None:
     )
     assert restored.replacement == replacement and restored.size == 16 and restored.n_added == 50
     q_copy, rng_copy = q.copy(), rng.copy()
-    _kernel(q, *table.arrays().values(), rng, 30)
-    _kernel(q_copy, *restored.arrays().values(), rng_copy, 30)
+    _kernel(q, table.struct(), rng, 30)
+    _kernel(q_copy, restored.struct(), rng_copy, 30)
     for original, copy in zip(table.arrays().values(), restored.arrays().values(), strict=True):
         assert np.array_equal(original, copy)
     assert np.array_equal(q, q_copy)
@@ -262,4 +255,4 @@ def test_add_rejects_bad_experiences() -> None:
     with pytest.raises(ValueError, match="reward"):
         table.add(0, 0, 0, float("inf"), False)
     with pytest.raises(ValueError, match="NaN"):
-        table_add(*table.arrays().values(), 0, 0, 0, float("nan"), False)
+        table_add(table.struct(), 0, 0, 0, float("nan"), False)

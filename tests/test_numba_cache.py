@@ -20,7 +20,7 @@ PROBE = """
 import json, sb3_ertsq
 model = sb3_ertsq.QLearning("MountainCarEnv-v0", seed=0)
 model.learn(3000)
-kernel = model._step_kernel()[0]
+kernel = model._step_kernel()
 print(json.dumps({
     "package": sb3_ertsq.__file__,
     "updated_entries": int((model.q_table != 0).sum()),
@@ -31,11 +31,9 @@ print(json.dumps({
 
 
 def copy_package(target: Path) -> Path:
-    """The package as a plain checkout would lay it out for import: ``sb3_ertsq/`` with ``envs/`` inside it."""
-    ignore = shutil.ignore_patterns("__pycache__")
+    """The package as a checkout lays it out (the same layout as an installed wheel): ``sb3_ertsq/`` alone."""
     package = target / "sb3_ertsq"
-    shutil.copytree(ROOT / "sb3_ertsq", package, ignore=ignore)
-    shutil.copytree(ROOT / "envs", package / "envs", ignore=ignore)
+    shutil.copytree(ROOT / "sb3_ertsq", package, ignore=shutil.ignore_patterns("__pycache__"))
     return package
 
 
@@ -72,7 +70,7 @@ def test_the_cache_folder_is_keyed_by_the_package_sources(tmp_path: Path) -> Non
     """The hash covers every source file: changing one byte of any file gives another folder name."""
     package = copy_package(tmp_path)
     before = numba_cache.source_hash([package])
-    target = package / "common" / "rng.py"
+    target = package / "core" / "rng.py"
     target.write_text(target.read_text() + "\n")
     assert numba_cache.source_hash([package]) != before
     assert numba_cache.PackageCacheLocator.version_folder is not None

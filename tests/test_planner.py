@@ -1,7 +1,8 @@
 """The TreeModel replay component in its own process: ``planner="lockstep"`` and ``"async"`` (docs/planner.md).
 
 - lockstep gives inline's run bit for bit (Q, tree, I_R, PRNG state, episodes) on both envs, 1 and 4 env copies,
-  under every start method, and after a save / load in the middle;
+  from scripts with and without a ``__main__`` guard and from ``python -c``, and after a save / load in the middle;
+- the planner is a fresh interpreter that imports neither the user's code nor torch;
 - async makes exactly T planning updates per real step by the end of ``learn()``, logs its ratio, lag and waits, and
   learns;
 - the process starts lazily, survives many ``learn()`` calls and stops on ``close()``, ``with``, garbage collection
@@ -15,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import gc
 import hashlib
-import multiprocessing as mp
 import os
 import signal
 import subprocess
@@ -27,11 +27,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+from model_files import data_of, saved, with_data
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 
 from sb3_ertsq import ERTSQ, TreeDynaQ
-from sb3_ertsq.planning.process.planner import STOP_GRACE_S, TERMINATE_GRACE_S, PlannerError, PlannerTimeoutError
+from sb3_ertsq.planning.process import kernels as pk
+from sb3_ertsq.planning.process.planner import STOP_GRACE_S, TERMINATE_GRACE_S
+from sb3_ertsq.planning.process.protocol import PlannerError, PlannerTimeoutError
 from sb3_ertsq.planning.process.shared_arrays import SharedBlock, SharedMemoryError, available_memory
 from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
@@ -62,8 +65,22 @@ def shm_entries() -> set[str]:
     return {name for name in names if name.startswith("psm_") or "sb3_ertsq" in name}
 
 
-def planner_children() -> list[Any]:
-    return [p for p in mp.active_children() if p.name == "sb3_ertsq-planner"]
+def planner_children() -> list[int]:
+    """The pids of this process's running planner processes (``python -m sb3_ertsq.planning.process``)."""
+    children = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as handle:
+                fields = handle.read().split(")")[-1].split()
+            with open(f"/proc/{entry}/cmdline", "rb") as handle:
+                command = handle.read().split(b"\0")
+        except OSError:
+            continue
+        if int(fields[1]) == os.getpid() and fields[0] != "Z" and b"sb3_ertsq.planning.process" in command:
+            children.append(int(entry))
+    return children
 
 
 def gone(pid: int, within: float) -> bool:
@@ -114,40 +131,54 @@ def test_lockstep_equals_inline(cls, env_id, n_envs):
     assert results["lockstep"] == results["inline"]
 
 
-@pytest.mark.parametrize("method", [m for m in ("fork", "forkserver", "spawn") if m in mp.get_all_start_methods()])
-def test_lockstep_equals_inline_under_every_start_method(method, tmp_path):
-    # in a fresh single-threaded interpreter: fork is refused where other threads run (this test's watchdog is one)
-    result = _run_script(
-        tmp_path,
-        f"""
-        import sys
-        sys.path.insert(0, {str(Path(__file__).parent)!r})
-        from test_planner import digest, vec_env
-        from sb3_ertsq import ERTSQ
-        if __name__ == "__main__":
-            inline = ERTSQ(vec_env("MazeEnv-v0", 2, 5), seed=5, planner="inline")
-            inline.learn(4000)
-            with ERTSQ(vec_env("MazeEnv-v0", 2, 5), seed=5, planner="lockstep", planner_start_method={method!r}) as model:
-                model.learn(4000)
-                print(model._planner.process._popen.method, digest(model) == digest(inline))
-        """,
-    )
+UNGUARDED = """
+import sys
+sys.path.insert(0, {tests!r})
+from test_planner import digest, vec_env
+from sb3_ertsq import ERTSQ
+print("the script runs", flush=True)
+inline = ERTSQ(vec_env("MazeEnv-v0", 2, 5), seed=5, planner="inline")
+inline.learn(4000)
+with ERTSQ(vec_env("MazeEnv-v0", 2, 5), seed=5, planner="lockstep") as model:
+    model.learn(4000)
+    print(digest(model) == digest(inline), flush=True)
+"""
+
+
+@pytest.mark.parametrize("how", ["script", "python -c"])
+def test_lockstep_equals_inline_without_a_main_guard(how, tmp_path):
+    """No ``if __name__ == "__main__":``: the planner is a fresh interpreter running the package's module, so it never
+    imports the user's script (which prints its line once) and the run is inline's, bit for bit."""
+    body = UNGUARDED.format(tests=str(Path(__file__).parent))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    if how == "script":
+        (tmp_path / "script.py").write_text(body)
+        command = [sys.executable, str(tmp_path / "script.py")]
+    else:
+        command = [sys.executable, "-c", body]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=240, env=env, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    assert result.stdout.split() == [method, "True"]
+    assert result.stdout.split("\n")[:2] == ["the script runs", "True"], result.stdout
 
 
-def test_fork_is_refused_while_other_threads_run():
-    model = ERTSQ("MazeEnv-v0", planner="lockstep", planner_start_method="fork")
-    with pytest.raises(PlannerError, match=r"cannot fork the planner process: \d+ threads run"):
-        model.learn(100)
+@pytest.mark.skipif(not os.path.isdir("/proc/self/map_files") and not os.path.exists("/proc/self/maps"), reason="Linux")
+def test_the_planner_loads_neither_torch_nor_stable_baselines3():
+    """The planner process maps the package's kernels only: no torch library (importing it costs ~1 s a start)."""
+    with ERTSQ("MazeEnv-v0", seed=0, planner="lockstep") as model:
+        model.learn(200)
+        assert model.planner_process is not None
+        with open(f"/proc/{model.planner_process.pid}/maps") as handle:
+            maps = handle.read()
+        assert "numba" in maps and "libtorch" not in maps and "stable_baselines3" not in maps
 
 
-def test_a_users_multiprocessing_context_is_used():
-    context = mp.get_context("spawn")
-    with ERTSQ("MazeEnv-v0", seed=1, planner="lockstep", planner_start_method=context) as model:
-        model.learn(500)
-        assert model.planner_start_method == "spawn"
-        assert model._planner.process._popen.method == "spawn"  # type: ignore[union-attr]
+def test_a_file_saved_with_a_start_method_loads():
+    """Files written while the planner took ``planner_start_method`` load; the setting is no longer used."""
+    raw = saved(ERTSQ("MazeEnv-v0", seed=0, planner="lockstep"))
+    data = data_of(raw)
+    data["arguments"]["planner_start_method"] = "spawn"
+    loaded = ERTSQ.load(with_data(raw, data))
+    assert loaded.planner == "lockstep" and not hasattr(loaded, "planner_start_method")
 
 
 def test_lockstep_resumed_from_a_save_equals_the_uninterrupted_run(tmp_path):
@@ -164,9 +195,9 @@ def test_lockstep_resumed_from_a_save_equals_the_uninterrupted_run(tmp_path):
     # the same env goes on from where it was: its observation and the actions already chosen for it
     resumed._last_obs, resumed._pending_actions = first._last_obs, first._pending_actions
     first.close()
-    assert resumed.planner == "lockstep" and resumed._planner is None
+    assert resumed.planner == "lockstep" and resumed.planner_process is None
     resumed.learn(4000, reset_num_timesteps=False)
-    assert resumed._planner is not None and resumed._planner.alive  # the loaded model restarted its planner
+    assert resumed.planner_process is not None and resumed.planner_process.alive  # the loaded model restarted its planner
     assert digest(resumed) == expected
     resumed.close()
 
@@ -177,9 +208,9 @@ def test_async_plans_t_updates_per_real_step_and_logs_it(tmp_path):
         model.set_logger(configure(str(tmp_path), ["csv"]))
         model.learn(30_000, log_interval=1)
         model.logger.close()
-        planner = model._planner
+        planner = model.planner_process
         assert planner is not None
-        counters, pk = planner.counters, planner.pk
+        counters = planner.counters
         # after the drain of learn(): exactly T planning updates per real step, the ring fully consumed
         assert counters[pk.INSERTED] == counters[pk.CONSUMED] == 30_000
         assert counters[pk.PLANNED] == 6 * 30_000
@@ -233,7 +264,6 @@ def test_too_narrow_window_is_refused():
         ({"planner": "thread"}, "planner must be one of 'inline', 'lockstep', 'async', got 'thread'"),
         ({"planner_window": 0}, "planner_window"),
         ({"planner_timeout": 0.0}, "planner_timeout"),
-        ({"planner_start_method": "telepathy"}, "planner_start_method"),
     ],
 )
 def test_bad_planner_arguments_are_named(kwargs, match):
@@ -244,25 +274,25 @@ def test_bad_planner_arguments_are_named(kwargs, match):
 # ---------------------------------------------------------------------------------------------- lifecycle
 def test_lazy_start_many_learns_close_and_with():
     model = ERTSQ("MazeEnv-v0", seed=0, planner="async")
-    assert model._planner is None and not planner_children()  # nothing until learn()
+    assert model.planner_process is None and not planner_children()  # nothing until learn()
     model.learn(1000)
-    pid = model._planner.process.pid
+    pid = model.planner_process.pid
     for _ in range(3):
         model.learn(1000, reset_num_timesteps=False)
-        assert model._planner.process.pid == pid  # the same process across learn() calls
+        assert model.planner_process.pid == pid  # the same process across learn() calls
     model.close()
-    assert gone(pid, 5.0) and model._planner is None
+    assert gone(pid, 5.0) and model.planner_process is None
     model.learn(500)  # usable after close: a new planner
-    assert model._planner.process.pid != pid
+    assert model.planner_process.pid != pid
     with model:
         pass
-    assert model._planner is None
+    assert model.planner_process is None
 
 
 def test_garbage_collection_stops_the_planner():
     model = ERTSQ("MazeEnv-v0", seed=0, planner="lockstep")
     model.learn(500)
-    pid = model._planner.process.pid
+    pid = model.planner_process.pid
     del model
     gc.collect()
     assert gone(pid, 5.0)
@@ -283,7 +313,7 @@ def test_interpreter_exit_stops_the_planner_without_warnings(tmp_path):
         if __name__ == "__main__":
             model = ERTSQ("MazeEnv-v0", seed=0, planner="async")
             model.learn(2000)
-            print(model._planner.process.pid, flush=True)
+            print(model.planner_process.pid, flush=True)
         """,
     )
     assert result.returncode == 0, result.stderr
@@ -301,7 +331,7 @@ class KillPlanner(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.num_timesteps == self.at:
-            os.kill(self.model._planner.process.pid, self.sig)  # type: ignore[attr-defined]
+            os.kill(self.model.planner_process.pid, self.sig)  # type: ignore[attr-defined]
             self.sent_at = time.monotonic()
         return True
 
@@ -314,7 +344,7 @@ def test_planner_killed_mid_learn(planner, tmp_path):
     with pytest.raises(PlannerError, match=r"planner process \(pid \d+\) was killed by signal 9"):
         model.learn(10**7, callback=killer, reset_num_timesteps=False)
     assert time.monotonic() - killer.sent_at < 2.0
-    assert model._planner is None
+    assert model.planner_process is None
     assert np.all(np.isfinite(model.q_table)) and np.any(model.q_table != 0)  # the Q-table is intact
     model.save(tmp_path / "after.zip")
     again = ERTSQ.load(tmp_path / "after.zip", env="MazeEnv-v0")
@@ -327,7 +357,7 @@ def test_planner_killed_mid_learn(planner, tmp_path):
 def test_an_exception_in_the_planner_is_raised_with_its_traceback():
     model = ERTSQ("MazeEnv-v0", seed=1, planner="lockstep")
     model.learn(500)
-    model._planner.conn.send(("no such message",))  # the planner raises ValueError on it
+    model.planner_process.conn.send(("no such message",))  # the planner raises ValueError on it
     with pytest.raises(PlannerError, match=r"(?s)raised an exception.*Traceback.*ValueError: unknown message"):
         model.learn(500)
     model.close()
@@ -339,7 +369,7 @@ def test_a_stopped_planner_times_out(planner, when):
     model = ERTSQ("MazeEnv-v0", seed=1, planner=planner, planner_window=16)
     model.learn(500)
     model.planner_timeout = 1.0  # from the next learn() on (the first one kept the default, as a loaded machine may need)
-    pid = model._planner.process.pid
+    pid = model.planner_process.pid
     stopper = KillPlanner(at=3000 if when == "mid-learn" else -1, sig=signal.SIGSTOP)
     if when != "mid-learn":
         os.kill(pid, signal.SIGSTOP)
@@ -353,7 +383,7 @@ def test_a_stopped_planner_times_out(planner, when):
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGCONT)
-    assert gone(pid, 5.0) and model._planner is None
+    assert gone(pid, 5.0) and model.planner_process is None
     model.learn(500)  # a new planner
     model.close()
 
@@ -370,7 +400,7 @@ def test_an_orphaned_planner_exits_when_its_learner_is_killed(tmp_path):
             class Announce(BaseCallback):
                 def _on_step(self):
                     if self.num_timesteps == 1000:
-                        print(self.model._planner.process.pid, flush=True)
+                        print(self.model.planner_process.pid, flush=True)
                     return True
 
             if __name__ == "__main__":
@@ -409,7 +439,7 @@ def _interrupt_learning(planner: str, interrupt: type[BaseCallback], tmp_path: P
     model = ERTSQ("MazeEnv-v0", seed=2, planner=planner)
     with pytest.raises(KeyboardInterrupt):
         model.learn(10**7, callback=interrupt())
-    assert model._planner is None and not planner_children()
+    assert model.planner_process is None and not planner_children()
     assert 3000 <= model.num_timesteps < 10**7
     model.save(tmp_path / "interrupted.zip")
     ERTSQ.load(tmp_path / "interrupted.zip").tree_model.validate()

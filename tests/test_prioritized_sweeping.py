@@ -11,12 +11,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from model_files import rewrite, saved
-from planning_arrays import kernel_arrays_of
+from planning_arrays import step_struct_of
 
 from sb3_ertsq import ERTSQ, DamagedModelFileError, PrioritizedERTSQ
 from sb3_ertsq.common.kernels import q_target
+from sb3_ertsq.core.structs import make_struct
 from sb3_ertsq.models.tree.layout import PLAN_COUNT_A
-from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_pop, heap_problems, heap_push, new_heap
+from sb3_ertsq.prioritized_erts_q.priority_queue import (
+    SIZE,
+    PriorityQueueArrays,
+    heap_pop,
+    heap_problems,
+    heap_push,
+    new_heap,
+)
 from sb3_ertsq.prioritized_erts_q.sweeping import (
     file_predecessor,
     prioritized_step,
@@ -33,28 +41,29 @@ def test_heap_matches_a_reference(operations):
     """push-or-raise and pop-max against a dict: the same pops, each key queued once, a valid heap throughout."""
     heap = new_heap(20)
     arrays = (heap["keys"], heap["priorities"], heap["position"], heap["meta"])
+    queue = make_struct(PriorityQueueArrays, heap)
     reference: dict[int, float] = {}
     for is_push, key, priority in operations:
         if is_push or not reference:
-            heap_push(*arrays, key, priority)
+            heap_push(queue, key, priority)
             reference[key] = max(priority, reference.get(key, -1.0))
         else:
-            popped, value = heap_pop(*arrays)
+            popped, value = heap_pop(queue)
             assert value == max(reference.values())
             assert reference.pop(popped) == value
         assert heap["meta"][SIZE] == len(reference)
         assert heap_problems(*arrays) == []
-    drained = [heap_pop(*arrays) for _ in range(len(reference))]
+    drained = [heap_pop(queue) for _ in range(len(reference))]
     assert dict(drained) == reference
     assert [value for _, value in drained] == sorted(reference.values(), reverse=True)
-    assert heap_pop(*arrays) == (-1, 0.0)
+    assert heap_pop(queue) == (-1, 0.0)
 
 
 def test_heap_problems_name_a_damaged_heap():
     heap = new_heap(8)
-    arrays = (heap["keys"], heap["priorities"], heap["position"], heap["meta"])
+    queue = make_struct(PriorityQueueArrays, heap)
     for key, priority in [(3, 1.0), (5, 4.0), (1, 2.0)]:
-        heap_push(*arrays, key, priority)
+        heap_push(queue, key, priority)
     broken = heap["priorities"].copy()
     broken[0] = -1.0
     assert "max-heap" in heap_problems(heap["keys"], broken, heap["position"], heap["meta"])[0]
@@ -81,13 +90,15 @@ def test_real_steps_queue_their_pairs_and_planning_draws_from_the_queue():
 
 
 def learnt(**kwargs):
-    """A model that has learnt 3,000 steps (a split tree, a full I_R), its kernel arrays and their StructRef."""
+    """A model that has learnt 3,000 steps (a split tree, a full I_R), its step's values, their StructRef and its
+    hyperparameters' record."""
     model = PrioritizedERTSQ(ENV, seed=0, **kwargs).learn(3_000)
-    return (model, *kernel_arrays_of(model))
+    return (model, *step_struct_of(model))
 
 
 def test_a_sweep_pops_the_largest_pair_and_queues_only_confirmed_predecessors():
-    model, arrays, struct = learnt(priority_threshold=0.0)
+    model, arrays, struct, record = learnt(priority_threshold=0.0)
+    record["learning_rate"] = 0.5
     n_actions, tree, grid = model.n_actions, model.tree_model, model.grid
     checked = 0
     for _ in range(30):
@@ -100,7 +111,7 @@ def test_a_sweep_pops_the_largest_pair_and_queues_only_confirmed_predecessors():
             int(k): float(p) for k, p in zip(arrays["queue_keys"][:size], arrays["queue_priorities"][:size], strict=True)
         }
         counts_before = arrays["tree_node_int"][:, PLAN_COUNT_A : PLAN_COUNT_A + n_actions].sum(axis=0)
-        assert sweep_update(struct, model.planning_rule, 0.5, model.gamma, 0.0)
+        assert sweep_update(struct, record[0])
         counts_after = arrays["tree_node_int"][:, PLAN_COUNT_A : PLAN_COUNT_A + n_actions].sum(axis=0)
         assert int(np.argmax(counts_after - counts_before)) == top_key % n_actions  # the popped pair was planned
         row = arrays["recorded_states_rows"][top_key // n_actions]
@@ -127,7 +138,7 @@ def test_a_sweep_pops_the_largest_pair_and_queues_only_confirmed_predecessors():
 
 
 def test_predecessors_are_filed_once_and_the_newest_replace_the_oldest():
-    _, arrays, struct = learnt(predecessors_per_cell=2)
+    _, arrays, struct, _ = learnt(predecessors_per_cell=2)
     arrays["predecessors"][7] = -1
     arrays["predecessor_count"][7] = 0
     for key in (11, 11, 12, 13):
@@ -136,9 +147,12 @@ def test_predecessors_are_filed_once_and_the_newest_replace_the_oldest():
 
 
 def test_the_step_kernel_is_the_classes():
-    model = PrioritizedERTSQ(ENV)
-    kernel, hyperparameters = model._step_kernel()
-    assert kernel is prioritized_step and hyperparameters[-1] == model.priority_threshold
+    model = PrioritizedERTSQ(ENV, priority_threshold=0.25)
+    assert model._step_kernel() is prioritized_step
+    assert (
+        model._hyperparameters()["priority_threshold"] == 0.25
+        and model.hyperparameter_record.names[-1] == "priority_threshold"
+    )
 
 
 def test_bad_settings_are_refused():

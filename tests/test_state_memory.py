@@ -48,7 +48,7 @@ def test_reservoir_is_uniform():
     for _ in range(trials):
         memory = StateMemory(1, capacity)
         for state in stream:
-            state_memory_record(memory.rows, memory.table, memory.meta, state, rng)
+            state_memory_record(memory.struct(), state, rng)
         kept[memory.states()[:, 0].astype(int)] += 1
     p = capacity / n
     expected = trials * p
@@ -63,10 +63,10 @@ def test_draw_is_uniform_over_rows():
     memory, rng = StateMemory(2, 8), seed_state(2)
     with pytest.raises(ValueError, match="empty"):
         memory.draw(rng)
-    assert state_memory_draw(memory.meta, rng) == -1
+    assert state_memory_draw(memory.struct(), rng) == -1
     for k in range(5):
         memory.record([k, -k], rng)
-    rows = np.array([state_memory_draw(memory.meta, rng) for _ in range(5000)])
+    rows = np.array([state_memory_draw(memory.struct(), rng) for _ in range(5000)])
     assert np.allclose(np.bincount(rows, minlength=5) / rows.size, 0.2, atol=0.02)
     assert memory.draw(rng).tolist() in memory.states().tolist()
 

@@ -444,8 +444,8 @@ def test_children_inherit_samples_of_all_actions_and_planning_counts():
     for x in (0.1, 0.3, 0.6, 0.9):
         model.insert([x], 1, [x + 0.5], 1.0, False)
     for _ in range(3):
-        tree_count_planning(model.node_int, 0, 1)
-    tree_count_planning(model.node_int, 0, 0)
+        tree_count_planning(model.struct(), 0, 1)
+    tree_count_planning(model.struct(), 0, 0)
     before = model.n_samples
     assert feed_hand_1d(model, [0.2, 0.3, 0.7, 0.8], [0.0, 0.0, 1.0, 1.0]) == [False, False, False, True]
     for child in (model.node_int[0, LEFT], model.node_int[0, RIGHT]):
@@ -517,7 +517,7 @@ def test_unknown_action_and_terminal_prediction():
     known, mu, reward, terminal = model.predict([0.2], 1)
     assert known and terminal and reward == 1.0 and mu[0] == pytest.approx(0.1)
     mu_out = np.empty(1)
-    assert tree_predict(model.node_int, model.node_float, model.leaf_stats, model.params, np.array([0.2]), 0, mu_out) == (
+    assert tree_predict(model.struct(), np.array([0.2]), 0, mu_out) == (
         False,
         0.0,
         False,
@@ -533,14 +533,14 @@ def test_kernels_compose_like_tree_insert():
         act = int(case_gen.integers(3))
         s2 = s + (0.1 if s[0] < 0.3 else -0.05) * (act + 1)
         r = float(s[1] > 0.6)
-        split_a = tree_insert(*a.arrays().values(), s, act, s2, r, False)
-        leaf = tree_add_sample(*b.arrays().values(), s, act, s2, r, False)
-        split_b = tree_split_key(b.leaf_stats, b.params, leaf, act) >= 0 and tree_try_split(*b.arrays().values(), leaf, act)
+        split_a = tree_insert(a.struct(), s, act, s2, r, False)
+        leaf = tree_add_sample(b.struct(), s, act, s2, r, False)
+        split_b = tree_split_key(b.leaf_stats, b.params, leaf, act) >= 0 and tree_try_split(b.struct(), leaf, act)
         assert split_a == split_b
         if case_gen.random() < 0.3:
-            leaf = tree_lookup(a.node_int, a.node_float, s)
-            tree_count_planning(a.node_int, leaf, act)
-            tree_count_planning(b.node_int, leaf, act)
+            leaf = tree_lookup(a.struct(), s)
+            tree_count_planning(a.struct(), leaf, act)
+            tree_count_planning(b.struct(), leaf, act)
     assert a.n_leaves > 10
     for name, array in a.arrays().items():
         assert np.array_equal(array, b.arrays()[name]), name
@@ -570,7 +570,7 @@ def grown_model() -> TreeModel:
         a = int(gen.integers(3))
         model.insert(s, a, s + (0.2 if s[0] > 0 else -0.1) * (a - 1), float(s[1] > 1), bool(gen.random() < 0.05))
         if gen.random() < 0.2:
-            tree_count_planning(model.node_int, model.lookup(s), a)
+            tree_count_planning(model.struct(), model.lookup(s), a)
     assert model.n_leaves > 5
     return model
 

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from model_files import data_of, members, rewrite
 
 from sb3_ertsq import ERTSQ
-from sb3_ertsq.models.tree.kernels import descend, tree_lookup
+from sb3_ertsq.models.tree.kernels import tree_descend, tree_lookup
 from sb3_ertsq.models.tree.model import TreeModel
 
 
@@ -32,8 +32,8 @@ def test_leaf_cache_agrees_with_lookup_while_the_tree_splits(seed, n_dims):
             # Δi depends on the region, so leaves keep splitting
             model.insert(state, int(rng.integers(2)), state + np.where(state > 0.5, 0.2, -0.1), float(state[0] > 0.3), False)
         for row in rng.integers(len(points), size=10):
-            expected = tree_lookup(model.node_int, model.node_float, points[row])
-            cache[row] = descend(model.node_int, model.node_float, cache[row], points[row])
+            expected = tree_lookup(model.struct(), points[row])
+            cache[row] = tree_descend(model.struct(), cache[row], points[row])
             assert cache[row] == expected
     assert model.n_leaves > 1
 

@@ -4,7 +4,7 @@ It owns what all the paper's methods share (Algorithm 2, steps 1-6): acting ε-g
 stepping the env, the Q-learning update of eq. 3, the SB3 plumbing (callbacks on every env step, Monitor statistics,
 logger, progress bar), the refusal of non-finite steps, deferred Ctrl-C, and persistence through model files that never
 unpickle (:mod:`sb3_ertsq.common.save_util`). A subclass adds its model components and one compiled per-step kernel
-(:meth:`_component_specs`, :meth:`_step_kernel`; docs/architecture.md).
+(:meth:`_component_specs`, :meth:`_step_kernel` and its record, :meth:`_hyperparameters`; docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -49,8 +49,9 @@ from sb3_ertsq.common.schedules import (
 from sb3_ertsq.core.faults import DESCRIPTIONS, NON_FINITE_PLANNING_UPDATE, NON_FINITE_UPDATE, NonFiniteValueError
 from sb3_ertsq.core.files import atomic_write
 from sb3_ertsq.core.interrupts import DeferredInterrupt
+from sb3_ertsq.core.records import fill_record, new_record
 from sb3_ertsq.core.rng import RNG_STATE_SIZE, seed_state
-from sb3_ertsq.core.structs import bind_kernel, make_kernel_arrays, rebind_kernel
+from sb3_ertsq.core.structs import bind_kernel, make_struct
 from sb3_ertsq.core.validation import check_int, check_real, check_seed
 from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
@@ -102,8 +103,10 @@ class TabularAlgorithm(BaseAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[TabularPolicy]]] = {"TabularPolicy": TabularPolicy}  # type: ignore[assignment]
-    # the StructRef of the step kernel's arrays (sb3_ertsq.core.structs)
-    kernel_arrays: ClassVar[type]
+    # the StructRef of the step kernel's fields (sb3_ertsq.core.structs) and the record of its hyperparameters
+    # (sb3_ertsq.core.records)
+    step_struct: ClassVar[type]
+    hyperparameter_record: ClassVar[np.dtype]
     policy: TabularPolicy
     learner_state: ArrayBank
 
@@ -308,8 +311,8 @@ class TabularAlgorithm(BaseAlgorithm):
         return self.learner_state.view(name)
 
     # ------------------------------------------------------------------ the per-step kernel
-    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        """The compiled step of this algorithm and its hyperparameters: ``kernel(arrays, *hyperparameters)``.
+    def _step_kernel(self) -> Callable[..., int]:
+        """The compiled step of this algorithm: ``status = step(a)`` over its :attr:`step_struct`.
 
         It is called once per env step (sb3_ertsq.core.structs): it learns from the transition, plans,
         advances i_t to the reset observation, writes the next ε-greedy actions into ``actions`` and returns 0, or
@@ -317,34 +320,43 @@ class TabularAlgorithm(BaseAlgorithm):
         """
         raise NotImplementedError
 
+    def _hyperparameters(self) -> dict[str, Any]:
+        """The values of this algorithm's record (:attr:`hyperparameter_record`) now, by field: here β, γ and ε (at the
+        progress of the last schedule refresh); a subclass adds its own."""
+        return {"learning_rate": self.beta, "gamma": self.gamma, "exploration_rate": self.epsilon}
+
     def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
         """Kernel arrays that are derived afresh on every ``learn()`` and never saved (none by default)."""
         return {}
 
+    def _refresh_record(self) -> None:
+        """Write the hyperparameters' current values into the record the step reads (``learn()``'s start, and every
+        schedule refresh)."""
+        fill_record(self._record, self._hyperparameters())
+
     def _bind_kernel(
         self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
     ) -> Callable[[], int]:
-        kernel, hyperparameters = self._step_kernel()
-        arrays = self._step_arrays(source, state, cell, actions)
-        return bind_kernel(kernel, make_kernel_arrays(self.kernel_arrays, arrays), *hyperparameters)
+        self._record = new_record(self.hyperparameter_record)
+        self._refresh_record()
+        struct = make_struct(self.step_struct, self._step_values(source, state, cell, actions))
+        return bind_kernel(self._step_kernel(), struct)
 
-    def _rebind_kernel(self, learn_step: Callable[[], int]) -> Callable[[], int]:
-        """``learn_step`` with the hyperparameters' current values (after a schedule refresh)."""
-        _, hyperparameters = self._step_kernel()
-        return rebind_kernel(learn_step, *hyperparameters)
-
-    def _refresh_schedules(self, learn_step: Callable[[], int]) -> Callable[[], int]:
-        """Move β and ε to the current progress and re-bind the step with them (every SCHEDULE_REFRESH_STEPS)."""
+    def _refresh_schedules(self) -> None:
+        """Move β and ε to the current progress and write them into the step's record (every SCHEDULE_REFRESH_STEPS)."""
         self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
         self._update_schedules()
-        return self._rebind_kernel(learn_step)
+        self._refresh_record()
 
-    def _step_arrays(
+    def _step_values(
         self, source: TransitionSource, state: np.ndarray, cell: np.ndarray, actions: np.ndarray
-    ) -> dict[str, np.ndarray]:
-        """Every array a step kernel may take, by field name (sb3_ertsq.core.structs)."""
+    ) -> dict[str, Any]:
+        """Every value a step's StructRef may take, by field name (sb3_ertsq.core.structs): the learned arrays by
+        buffer name, each model component's own StructRef by its prefix, the step buffers, the representation and the
+        hyperparameters' record."""
         return {
             **self.learner_state.views(),
+            **{prefix: component.struct() for prefix, component in self._components.items()},
             "q": self.policy.q_table,
             "rng": self._array("rng_state"),
             "state": state,
@@ -356,6 +368,8 @@ class TabularAlgorithm(BaseAlgorithm):
             "reset_cell": source.reset_cell,
             "rewards": source.rewards,
             "terminated": source.terminated,
+            "representation": self.grid.kernel(),
+            "hyperparameters": self._record,
             **self._transient_kernel_arrays(),
         }
 
@@ -531,7 +545,7 @@ class TabularAlgorithm(BaseAlgorithm):
                 countdown -= 1
                 if not countdown:
                     countdown = refresh
-                    learn_step = self._refresh_schedules(learn_step)
+                    self._refresh_schedules()
             if not on_step() or interrupted[0]:
                 break
 

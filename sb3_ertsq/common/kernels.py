@@ -1,7 +1,10 @@
 """Compiled pieces shared by every tabular algorithm: the Q-learning update (eq. 3), ε-greedy acting, and the parts of
-a step kernel that every algorithm runs the same way (the input check, the real update, advancing i_t).
+a step kernel that every algorithm runs the same way (the input check, the real update, the next actions).
 
-The functions taking ``a`` take an algorithm's kernel arrays (:mod:`sb3_ertsq.core.structs`).
+Every algorithm's step is ``status = step(a)`` (:mod:`sb3_ertsq.core.structs`): ``a`` is the algorithm's StructRef,
+whose fields start with :data:`STEP_FIELDS`; the functions here that take ``a`` read those, and ``h``, the record of
+the algorithm's hyperparameters (``h = a.hyperparameters[0]``, :mod:`sb3_ertsq.core.records`), for the fields every
+record has: ``learning_rate`` (β), ``gamma`` (γ) and ``exploration_rate`` (ε).
 """
 
 from __future__ import annotations
@@ -11,9 +14,21 @@ from typing import Any
 
 import numba as nb
 import numpy as np
+from numba.experimental import structref
 
 from sb3_ertsq.core.faults import NON_FINITE_OBSERVATION, NON_FINITE_REWARD, NON_FINITE_UPDATE, OK
 from sb3_ertsq.core.rng import randint, uniform
+from sb3_ertsq.core.structs import define_struct
+
+# The fields every step's StructRef starts with (n env copies, d state dimensions, S table rows, A actions):
+#   q (S, A) the Q-table; rng (4,) the PRNG state; stats (4,) the TD-error accumulators (below);
+#   state (n, d) / cell (n,): i_t and s_t, advanced by the kernel; actions (n,): a_t, rewritten by the kernel;
+#   next_state, next_cell, reset_state, reset_cell, rewards, terminated: the TransitionSource's buffers;
+#   hyperparameters (1,): the algorithm's record (sb3_ertsq.core.records).
+STEP_FIELDS = (
+    "q", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state", "reset_cell", "rewards",
+    "terminated", "hyperparameters",
+)  # fmt: skip
 
 # Slots of the per-model ``stats`` accumulator (float64), read and cleared by the logging callbacks.
 STAT_REAL_TD = 0  # Σ |δ| over real updates
@@ -82,8 +97,13 @@ def epsilon_greedy(q: np.ndarray, cells: np.ndarray, exploration_rate: float, rn
             actions[k] = greedy_action(q, cells[k], rng)
 
 
+def define_step_struct(proxy: type[structref.StructRefProxy], typeclass: type, fields: tuple[str, ...]) -> None:
+    """Make ``proxy`` an algorithm's step StructRef: :data:`STEP_FIELDS`, then ``fields`` (the algorithm's own)."""
+    define_struct(proxy, typeclass, STEP_FIELDS + tuple(fields))
+
+
 @nb.njit(cache=True, error_model="numpy")
-def step_fault(a: Any, learning_rate: float, gamma: float) -> int:
+def step_fault(a: Any, h: Any) -> int:
     """Whether the step's real transitions must be refused, checked before any array is touched (faults module).
 
     Non-finite rewards or observations (i_{t+1} or the reset observation), or an eq. 3 update that would not be
@@ -96,30 +116,30 @@ def step_fault(a: Any, learning_rate: float, gamma: float) -> int:
             if not (math.isfinite(a.next_state[k, d]) and math.isfinite(a.reset_state[k, d])):
                 return NON_FINITE_OBSERVATION
         s, action = a.cell[k], a.actions[k]
-        target = q_target(a.q, a.rewards[k], a.next_cell[k], a.terminated[k], gamma)
-        if not math.isfinite(a.q[s, action] + learning_rate * (target - a.q[s, action])):
+        target = q_target(a.q, a.rewards[k], a.next_cell[k], a.terminated[k], h.gamma)
+        if not math.isfinite(a.q[s, action] + h.learning_rate * (target - a.q[s, action])):
             return NON_FINITE_UPDATE
     return OK
 
 
 @nb.njit(cache=True, error_model="numpy")
-def real_updates(a: Any, learning_rate: float, gamma: float) -> None:
+def real_updates(a: Any, h: Any) -> None:
     """Algorithm 2, step 6: eq. 3 on the real transition of every env copy."""
     for k in range(a.cell.shape[0]):
         delta = abs(
-            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], learning_rate, gamma)
+            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], h.learning_rate, h.gamma)
         )
         a.stats[STAT_REAL_TD] += delta
         a.stats[STAT_REAL_UPDATES] += 1.0
 
 
 @nb.njit(cache=True, error_model="numpy")
-def real_updates_tracking(a: Any, learning_rate: float, gamma: float, accumulate: bool = False) -> None:
+def real_updates_tracking(a: Any, h: Any, accumulate: bool) -> None:
     """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13), or
     adding it to what the pair has gathered since it was last planned (``accumulate``)."""
     for k in range(a.cell.shape[0]):
         delta = abs(
-            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], learning_rate, gamma)
+            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], h.learning_rate, h.gamma)
         )
         if accumulate:
             a.delta_q[a.cell[k], a.actions[k]] += delta
@@ -138,3 +158,11 @@ def advance(a: Any) -> None:
         a.cell[k] = a.reset_cell[k]
         for d in range(a.state.shape[1]):
             a.state[k, d] = a.reset_state[k, d]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def next_actions(a: Any, h: Any) -> None:
+    """The end of every step: i_t <- the observation to act from next, then ε-greedy actions for it (Algorithm 2,
+    step 2)."""
+    advance(a)
+    epsilon_greedy(a.q, a.cell, h.exploration_rate, a.rng, a.actions)

@@ -49,6 +49,11 @@ ADDED_ARGUMENTS: dict[str, Any] = {
     "planning_counts": "leaf",
     "exploration_log": "log",
 }
+# Constructor arguments that files written by earlier versions may hold, and why they are no longer taken: such a
+# file loads, the value is dropped.
+REMOVED_ARGUMENTS = {
+    "planner_start_method": "the planner process always starts as a fresh interpreter of its own (docs/planner.md)",
+}
 # The training counters a model file carries.
 COUNTERS = ("num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num", "_n_updates", "n_envs")
 
@@ -100,6 +105,7 @@ def saved_arguments(cls: type[BaseAlgorithm], file: ModelFile, origin: str) -> d
         arguments = file.data.get("arguments")
         if not isinstance(arguments, dict):
             raise DamagedModelFileError(f"{origin}: the file holds no constructor arguments")
+        arguments = {name: value for name, value in arguments.items() if name not in REMOVED_ARGUMENTS}
         unexpected = sorted(set(arguments) - set(names))
         missing = sorted(set(names) - set(arguments) - set(ADDED_ARGUMENTS))
         if unexpected or missing:

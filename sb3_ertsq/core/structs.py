@@ -1,22 +1,24 @@
-"""How every algorithm hands its arrays to its compiled step: one StructRef of named arrays, bound once per ``learn()``.
+"""The argument of every compiled step: one numba StructRef of named fields, bound once per ``learn()``.
 
-The convention, the same for all five algorithms::
+The convention, the same for every algorithm and for both sides of the planner process::
 
-    status = step_kernel(a, *hyperparameters)
+    status = step(a)
 
-- ``a`` is the algorithm's StructRef (one class per algorithm, made by :func:`define_kernel_arrays`) whose fields are
-  :data:`STEP_FIELDS`, the step's buffers that every algorithm shares, followed by the algorithm's model arrays,
-  named as its ``learner_state`` buffers (``table_transitions``, ``tree_node_int``, ``recorded_states_rows``, ...);
-- the hyperparameters follow as scalars (β, γ, ε, N or T, ...);
-- the kernel returns 0, or a fault code of :mod:`sb3_ertsq.core.faults` when the step was refused.
+- ``a`` is a StructRef (one class per algorithm, made by :func:`define_struct`) whose fields are arrays, the model
+  components' own StructRefs (``a.tree``, ``a.recorded_states``, ...), the representation's (``a.representation``)
+  and the hyperparameters' record (``a.hyperparameters``, :mod:`sb3_ertsq.core.records`);
+- the kernel returns 0, or a status code (:mod:`sb3_ertsq.core.faults`) when it refused the step.
 
-One StructRef argument instead of the ~12-30 arrays: numba unboxes each array argument on every call (~70-110 ns
-apiece). :func:`bind_kernel` then enters the compiled code through the entry point of the exact signature, which
-skips numba's per-call type dispatch (another ~450 ns for a StructRef argument): the whole call costs ~90 ns.
-This is also where the own-process planner cuts: the fields are the arrays the two sides share.
+One StructRef argument instead of ~12-30 arrays and scalars: numba unboxes each argument on every call (~70-110 ns
+an array). :func:`bind_kernel` then enters the compiled code through the entry point of the exact signature, which
+skips numba's per-call type dispatch (another ~450 ns for a StructRef argument): the whole call costs ~90 ns. A
+StructRef passed on inside compiled code is one reference to count instead of one per array it holds.
 
-:func:`make_kernel_arrays` builds the StructRef in a cached kernel rather than through ``proxy(*arrays)``: numba
-compiles the latter's constructor afresh in every process (never cached), about half of a warm first ``learn()``.
+:func:`make_struct` builds the StructRef in a cached kernel rather than through ``proxy(*values)``: numba compiles
+the latter's constructor afresh in every process (never cached), about half of a warm first ``learn()``. Each
+StructRef class gets a constructor of its own, so that each has its own cache index: loading an index unpickles
+every type it names, which imports their modules (one shared index would make a planner process import every
+algorithm, Stable-Baselines3 and torch with them).
 """
 
 from __future__ import annotations
@@ -26,46 +28,29 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numba as nb
-import numpy as np
 from numba.core import types
 from numba.core.extending import overload
 from numba.experimental import structref
 
-# The buffers of one vectorized step (n env copies, d state dimensions, S cells, A actions):
-#   q (S, A) the Q-table; rng (4,) the PRNG state; stats (4,) the TD-error accumulators (sb3_ertsq.common.kernels);
-#   state (n, d) / cell (n,): i_t and s_t, advanced by the kernel; actions (n,): a_t, rewritten by the kernel;
-#   next_state, next_cell, reset_state, reset_cell, rewards, terminated: the TransitionSource's buffers.
-STEP_FIELDS = (
-    "q", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state", "reset_cell", "rewards",
-    "terminated",
-)  # fmt: skip
 
-
-class KernelArraysType(types.StructRef):
-    """Base of the algorithms' StructRef types: fields typed by their values (literal types dropped)."""
+class StructType(types.StructRef):
+    """Base of the package's StructRef types: fields typed by their values (literal types dropped)."""
 
     def preprocess_fields(self, fields: Any) -> tuple[Any, ...]:
         return tuple((name, types.unliteral(typ)) for name, typ in fields)
 
 
-def define_arrays(proxy: type[structref.StructRefProxy], typeclass: type, fields: tuple[str, ...]) -> None:
-    """Make ``proxy`` the StructRef of ``fields`` (``proxy.fields`` lists them) for :func:`make_kernel_arrays`.
+def define_struct(proxy: type[structref.StructRefProxy], typeclass: type, fields: tuple[str, ...]) -> None:
+    """Make ``proxy`` the StructRef of ``fields`` (``proxy.fields`` lists them) for :func:`make_struct`.
 
-    ``typeclass`` is the ``@structref.register``-ed subclass of :class:`KernelArraysType` of ``proxy``.
+    ``typeclass`` is the ``@structref.register``-ed subclass of :class:`StructType` of ``proxy``.
     """
     if len(set(fields)) != len(fields):
-        raise ValueError(f"duplicate kernel array fields in {fields}")
+        raise ValueError(f"duplicate fields in {fields}")
     structref.define_proxy(proxy, typeclass, list(fields))
     proxy.fields = fields  # type: ignore[attr-defined]
     proxy.typeclass = typeclass  # type: ignore[attr-defined]
-
-
-def define_kernel_arrays(proxy: type[structref.StructRefProxy], typeclass: type, model_fields: tuple[str, ...]) -> None:
-    """Make ``proxy`` the StructRef of :data:`STEP_FIELDS` followed by ``model_fields`` (``proxy.fields`` lists them).
-
-    ``typeclass`` is the algorithm's ``@structref.register``-ed subclass of :class:`KernelArraysType`.
-    """
-    define_arrays(proxy, typeclass, STEP_FIELDS + tuple(model_fields))
+    proxy.constructor = _constructor(proxy)  # type: ignore[attr-defined]
 
 
 def _set_fields(struct: Any, values: tuple[Any, ...]) -> None:
@@ -86,23 +71,28 @@ def _set_fields_impl(struct: Any, values: Any) -> Any:
     return impl
 
 
-@nb.njit(cache=True)
-def _new_kernel_arrays(struct_type: Any, values: tuple[Any, ...]) -> Any:
-    """A new StructRef of type ``struct_type`` holding ``values`` (boxed as its proxy class)."""
-    struct: Any = structref.new(struct_type)  # type: ignore[call-arg]
-    _set_fields(struct, values)
-    return struct
+def _constructor(proxy: type[structref.StructRefProxy]) -> Any:
+    """A cached kernel that makes a new StructRef of ``proxy``'s type from its field values (boxed as ``proxy``)."""
+
+    def new(struct_type: Any, values: tuple[Any, ...]) -> Any:
+        struct: Any = structref.new(struct_type)  # type: ignore[call-arg]
+        _set_fields(struct, values)
+        return struct
+
+    # the name keys numba's cache index: one index per StructRef class (module docstring)
+    new.__name__ = new.__qualname__ = f"new_{proxy.__name__}"
+    return nb.njit(cache=True)(new)
 
 
-def make_kernel_arrays(proxy: type[structref.StructRefProxy], arrays: Mapping[str, np.ndarray]) -> Any:
-    """An instance of ``proxy`` over ``arrays`` (a mapping holding every field by name; no copies)."""
+def make_struct(proxy: type[structref.StructRefProxy], values: Mapping[str, Any]) -> Any:
+    """An instance of ``proxy`` over ``values`` (a mapping holding every field by name; arrays are not copied)."""
     fields: tuple[str, ...] = proxy.fields  # type: ignore[attr-defined]
-    missing = [name for name in fields if name not in arrays]
+    missing = [name for name in fields if name not in values]
     if missing:
-        raise KeyError(f"{proxy.__name__} needs the arrays {missing}")
-    values = tuple(arrays[name] for name in fields)
-    struct_type = proxy.typeclass([(name, nb.typeof(value)) for name, value in zip(fields, values, strict=True)])  # type: ignore[attr-defined]
-    return _new_kernel_arrays(struct_type, values)
+        raise KeyError(f"{proxy.__name__} needs the fields {missing}")
+    ordered = tuple(values[name] for name in fields)
+    struct_type = proxy.typeclass([(name, nb.typeof(value)) for name, value in zip(fields, ordered, strict=True)])  # type: ignore[attr-defined]
+    return proxy.constructor(struct_type, ordered)  # type: ignore[attr-defined]
 
 
 def bind_kernel(kernel: Any, *args: Any) -> Callable[[], int]:
@@ -111,10 +101,3 @@ def bind_kernel(kernel: Any, *args: Any) -> Callable[[], int]:
     # Dispatcher.compile returns the entry point of that signature (compiling it, or loading it from the cache)
     entry_point = kernel.compile(signature)
     return functools.partial(entry_point, *args)
-
-
-def rebind_kernel(bound: Callable[[], int], *hyperparameters: Any) -> Callable[[], int]:
-    """A kernel bound by :func:`bind_kernel` with new values of its hyperparameters (of the same types): the same
-    entry point and StructRef, no signature lookup (a scheduled β or ε is refreshed this way)."""
-    assert isinstance(bound, functools.partial)
-    return functools.partial(bound.func, bound.args[0], *hyperparameters)

@@ -14,8 +14,8 @@ from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
-    advance,
-    epsilon_greedy,
+    define_step_struct,
+    next_actions,
     q_update,
     real_updates,
     step_fault,
@@ -23,57 +23,51 @@ from sb3_ertsq.common.kernels import (
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.core.records import record_dtype
+from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.core.validation import MAX_PLANNING_STEPS, check_int
-from sb3_ertsq.models.component import ModelComponent, component_fields
+from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.models.dyna_model import DynaModel, model_sample, model_update
 from sb3_ertsq.representation.uniform_grid import Bounds
 
+# The hyperparameters dyna_q_step reads (sb3_ertsq.core.records): N, β, γ, ε.
+HYPERPARAMETERS = record_dtype({"planning_steps": int, "learning_rate": float, "gamma": float, "exploration_rate": float})
+
 
 @structref.register
-class DynaQArraysType(KernelArraysType):
+class DynaQArraysType(StructType):
     pass
 
 
 class DynaQArrays(structref.StructRefProxy):
-    """The arrays of one DynaQ step: the step buffers and the Dyna model's (``model_*``)."""
+    """The fields of one DynaQ step: the step's (``STEP_FIELDS``) and the Dyna model (``model``)."""
 
 
-define_kernel_arrays(DynaQArrays, DynaQArraysType, component_fields("model", DynaModel))
+define_step_struct(DynaQArrays, DynaQArraysType, ("model",))
 
 
 @nb.njit(cache=True, error_model="numpy")
-def model_backup(
-    q: np.ndarray, transitions: np.ndarray, rewards: np.ndarray, s: int, a: int, learning_rate: float, gamma: float
-) -> float:
+def model_backup(q: np.ndarray, model: Any, s: int, a: int, learning_rate: float, gamma: float) -> float:
     """Algorithm 1 steps 7-8 for an observed (s, a): the eq. 3 update of ``q`` from Model(s, a); returns the TD error."""
+    transitions = model.transitions
     # step 7: (s', r) <- Model(s, a)
-    return q_update(q, s, a, rewards[s, a], transitions[s, a, 0], transitions[s, a, 1] != 0, learning_rate, gamma)
+    return q_update(q, s, a, model.rewards[s, a], transitions[s, a, 0], transitions[s, a, 1] != 0, learning_rate, gamma)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def model_plan(
-    q: np.ndarray,
-    transitions: np.ndarray,
-    rewards: np.ndarray,
-    actions: np.ndarray,
-    states: np.ndarray,
-    n_updates: int,
-    learning_rate: float,
-    gamma: float,
-    rng: np.ndarray,
-) -> float:
+def model_plan(q: np.ndarray, model: Any, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
     """Algorithm 1 steps 5-8 repeated ``n_updates`` times; returns the sum of |TD errors|.
 
-    Draws exactly as :func:`model_sample` (two draws per update); a model with nothing observed does nothing and
-    returns 0.0. Returns NaN, at once, when an update would make Q non-finite (that update is not applied).
+    Draws exactly as :func:`~sb3_ertsq.models.dyna_model.model_sample` (two draws per update); a model with nothing
+    observed does nothing and returns 0.0. Returns NaN, at once, when an update would make Q non-finite (that update
+    is not applied).
     """
     total = 0.0
-    if states[0] == 0:
+    if model.states[0] == 0:
         return total
     for _ in range(n_updates):
-        s, a = model_sample(actions, states, rng)
-        td_error = model_backup(q, transitions, rewards, s, a, learning_rate, gamma)
+        s, a = model_sample(model, rng)
+        td_error = model_backup(q, model, s, a, learning_rate, gamma)
         if td_error != td_error:
             # an update that would make Q non-finite: refused, and planning stops
             return math.nan
@@ -82,44 +76,24 @@ def model_plan(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def dyna_q_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> int:
-    """One real step of Dyna-Q (Algorithm 1) over the arrays ``a``; returns a fault code or 0."""
-    fault = step_fault(a, learning_rate, gamma)
+def dyna_q_step(a: Any) -> int:
+    """One real step of Dyna-Q (Algorithm 1) over ``a`` (:class:`DynaQArrays`); returns a fault code or 0."""
+    h = a.hyperparameters[0]
+    fault = step_fault(a, h)
     if fault:
         return fault
     # Algorithm 1, step 3: eq. 3 on the real transition
-    real_updates(a, learning_rate, gamma)
+    real_updates(a, h)
     for k in range(a.cell.shape[0]):
         # step 4: Model(s_t, a_t) <- (s_{t+1}, r_{t+1}, terminal)
-        model_update(
-            a.model_transitions,
-            a.model_rewards,
-            a.model_actions,
-            a.model_states,
-            a.cell[k],
-            a.actions[k],
-            a.next_cell[k],
-            a.rewards[k],
-            a.terminated[k],
-        )
+        model_update(a.model, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
         # steps 5-8: N planning updates from observed states and the actions taken there
-        td_sum = model_plan(
-            a.q,
-            a.model_transitions,
-            a.model_rewards,
-            a.model_actions,
-            a.model_states,
-            planning_steps,
-            learning_rate,
-            gamma,
-            a.rng,
-        )
+        td_sum = model_plan(a.q, a.model, h.planning_steps, h.learning_rate, h.gamma, a.rng)
         if not math.isfinite(td_sum):
             return NON_FINITE_PLANNING_UPDATE
         a.stats[STAT_PLANNING_TD] += td_sum
-        a.stats[STAT_PLANNING_UPDATES] += planning_steps
-    advance(a)
-    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+        a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
+    next_actions(a, h)
     return OK
 
 
@@ -155,7 +129,8 @@ class DynaQ(TabularAlgorithm):
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
 
-    kernel_arrays = DynaQArrays
+    step_struct = DynaQArrays
+    hyperparameter_record = HYPERPARAMETERS
 
     def __init__(
         self,
@@ -212,5 +187,8 @@ class DynaQ(TabularAlgorithm):
         """The Dyna model, a view of this algorithm's live buffers (for introspection)."""
         return self._component("model", DynaModel)
 
-    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return dyna_q_step, (self.planning_steps, self.beta, self.gamma, self.epsilon)
+    def _step_kernel(self) -> Callable[..., int]:
+        return dyna_q_step
+
+    def _hyperparameters(self) -> dict[str, Any]:
+        return {"planning_steps": self.planning_steps, **super()._hyperparameters()}

@@ -14,8 +14,8 @@ from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
-    advance,
-    epsilon_greedy,
+    define_step_struct,
+    next_actions,
     q_update,
     real_updates,
     step_fault,
@@ -23,10 +23,11 @@ from sb3_ertsq.common.kernels import (
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
+from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.rng import randint
-from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.core.validation import MAX_PLANNING_STEPS, check_choice, check_int
-from sb3_ertsq.models.component import ModelComponent, component_fields
+from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.models.experience_table import (
     COL_ACTION,
     COL_NEXT_STATE,
@@ -39,36 +40,32 @@ from sb3_ertsq.models.experience_table import (
 )
 from sb3_ertsq.representation.uniform_grid import Bounds
 
+# The hyperparameters er_q_learning_step reads (sb3_ertsq.core.records): N, β, γ, ε.
+HYPERPARAMETERS = record_dtype({"planning_steps": int, "learning_rate": float, "gamma": float, "exploration_rate": float})
+
 
 @structref.register
-class ERQLearningArraysType(KernelArraysType):
+class ERQLearningArraysType(StructType):
     pass
 
 
 class ERQLearningArrays(structref.StructRefProxy):
-    """The arrays of one ERQLearning step: the step buffers and the experience table's (``table_*``)."""
+    """The fields of one ERQLearning step: the step's (``STEP_FIELDS``) and the experience table (``table``)."""
 
 
-define_kernel_arrays(ERQLearningArrays, ERQLearningArraysType, component_fields("table", ExperienceTable))
+define_step_struct(ERQLearningArrays, ERQLearningArraysType, ("table",))
 
 
 @nb.njit(cache=True, error_model="numpy")
-def table_replay(
-    q: np.ndarray,
-    transitions: np.ndarray,
-    rewards: np.ndarray,
-    counters: np.ndarray,
-    n_updates: int,
-    learning_rate: float,
-    gamma: float,
-    rng: np.ndarray,
-) -> float:
+def table_replay(q: np.ndarray, table: Any, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
     """``n_updates`` eq. 3 updates of ``q`` from experiences drawn uniformly with replacement; returns the sum of |TD errors|.
 
-    Each update draws one slot from ``rng`` (as :func:`table_sample`); an empty table does nothing and returns 0.0.
-    Returns NaN, at once, when an update would make Q non-finite (that update is not applied).
+    Each update draws one slot from ``rng`` (as :func:`~sb3_ertsq.models.experience_table.table_sample`); an empty
+    table does nothing and returns 0.0. Returns NaN, at once, when an update would make Q non-finite (that update is
+    not applied).
     """
-    size = counters[CTR_SIZE]
+    transitions, rewards = table.transitions, table.rewards
+    size = table.counters[CTR_SIZE]
     total = 0.0
     if size == 0:
         return total
@@ -93,36 +90,24 @@ def table_replay(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def er_q_learning_step(a: Any, planning_steps: int, learning_rate: float, gamma: float, exploration_rate: float) -> int:
-    """One real step of Q-learning with experience replay over the arrays ``a``; returns a fault code or 0."""
-    fault = step_fault(a, learning_rate, gamma)
+def er_q_learning_step(a: Any) -> int:
+    """One real step of Q-learning with experience replay over ``a`` (:class:`ERQLearningArrays`); a fault code or 0."""
+    h = a.hyperparameters[0]
+    fault = step_fault(a, h)
     if fault:
         return fault
     # eq. 3 on the real transition
-    real_updates(a, learning_rate, gamma)
+    real_updates(a, h)
     for k in range(a.cell.shape[0]):
         # store the experience; a full table drops by time or by reward [18]
-        table_add(
-            a.table_transitions,
-            a.table_rewards,
-            a.table_heap,
-            a.table_counters,
-            a.cell[k],
-            a.actions[k],
-            a.next_cell[k],
-            a.rewards[k],
-            a.terminated[k],
-        )
+        table_add(a.table, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
         # N replayed eq. 3 updates from uniformly drawn stored experiences
-        td_sum = table_replay(
-            a.q, a.table_transitions, a.table_rewards, a.table_counters, planning_steps, learning_rate, gamma, a.rng
-        )
+        td_sum = table_replay(a.q, a.table, h.planning_steps, h.learning_rate, h.gamma, a.rng)
         if not math.isfinite(td_sum):
             return NON_FINITE_PLANNING_UPDATE
         a.stats[STAT_PLANNING_TD] += td_sum
-        a.stats[STAT_PLANNING_UPDATES] += planning_steps
-    advance(a)
-    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+        a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
+    next_actions(a, h)
     return OK
 
 
@@ -161,7 +146,8 @@ class ERQLearning(TabularAlgorithm):
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
 
-    kernel_arrays = ERQLearningArrays
+    step_struct = ERQLearningArrays
+    hyperparameter_record = HYPERPARAMETERS
 
     def __init__(
         self,
@@ -223,5 +209,8 @@ class ERQLearning(TabularAlgorithm):
         """The experience table, a view of this algorithm's live buffers (for introspection)."""
         return self._component("table", ExperienceTable)
 
-    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return er_q_learning_step, (self.planning_steps, self.beta, self.gamma, self.epsilon)
+    def _step_kernel(self) -> Callable[..., int]:
+        return er_q_learning_step
+
+    def _hyperparameters(self) -> dict[str, Any]:
+        return {"planning_steps": self.planning_steps, **super()._hyperparameters()}

@@ -1,7 +1,6 @@
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from multiprocessing.context import BaseContext
+from collections.abc import Sequence
 from typing import Any
 
 import torch as th
@@ -10,18 +9,8 @@ from stable_baselines3.common.type_aliases import GymEnv
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.validation import check_choice, check_real
-from sb3_ertsq.planning.tree_planning import (
-    DEFAULT_PLANNER,
-    PLAN_ACCUMULATED,
-    PLAN_CELL_COUNTS,
-    PLAN_EQ13,
-    PLAN_EQ13_RELATIVE,
-    PLAN_LOG1P,
-    PLAN_PREDICTED,
-    TABLE_I_STATE_VARIANCE_IN_RANGES,
-    TreeModelAlgorithm,
-    tree_planning_step,
-)
+from sb3_ertsq.planning.tree_algorithm import DEFAULT_PLANNER, TABLE_I_STATE_VARIANCE_IN_RANGES, TreeModelAlgorithm
+from sb3_ertsq.planning.tree_planning import DELTA_Q_ACCUMULATED, DELTA_Q_LATEST, DELTA_Q_PREDICTED, EQ13_ACTION
 from sb3_ertsq.representation.uniform_grid import Bounds
 
 # delta_q_scale=: |ΔQ| as eq. 13 writes it, or relative to the state's largest (scale-free)
@@ -30,7 +19,7 @@ DELTA_Q_SCALES = ("absolute", "relative")
 # update, real or simulated; |δ| of its real updates summed since it was last planned; |δ| that the tree model's
 # prediction for (i_t, a) would give now. planning_counts=: C counted per leaf of the tree or per cell of discrete(·).
 # exploration_log=: log C (no bonus while C <= 1) or log(1 + C).
-DELTA_Q_READINGS = ("latest", "accumulated", "predicted")
+DELTA_Q_READINGS = {"latest": DELTA_Q_LATEST, "accumulated": DELTA_Q_ACCUMULATED, "predicted": DELTA_Q_PREDICTED}
 PLANNING_COUNTS = ("leaf", "cell")
 EXPLORATION_LOGS = ("log", "log1p")
 
@@ -85,7 +74,6 @@ class ERTSQ(TreeModelAlgorithm):
         (:class:`~sb3_ertsq.planning.tree_planning.TreeModelAlgorithm`, docs/planner.md)
     :param planner_window: async: how many real steps planning may fall behind acting (>= n_envs)
     :param planner_timeout: seconds the learner waits for the planner process before raising PlannerTimeoutError
-    :param planner_start_method: the multiprocessing start method or context of the planner process
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid and of the tree's root, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -127,7 +115,6 @@ class ERTSQ(TreeModelAlgorithm):
         planner: str = DEFAULT_PLANNER,
         planner_window: int = 256,
         planner_timeout: float = 30.0,
-        planner_start_method: str | BaseContext | None = None,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -142,7 +129,7 @@ class ERTSQ(TreeModelAlgorithm):
         self.exploration_weight = check_real("exploration_weight", exploration_weight, 0.0, 1.0)
         self.unvisited_count = check_real("unvisited_count", unvisited_count, 0.0, 1.0, high_open=True)
         self.delta_q_scale = check_choice("delta_q_scale", delta_q_scale, DELTA_Q_SCALES)
-        self.delta_q = check_choice("delta_q", delta_q, DELTA_Q_READINGS)
+        self.delta_q = check_choice("delta_q", delta_q, tuple(DELTA_Q_READINGS))
         self.planning_counts = check_choice("planning_counts", planning_counts, PLANNING_COUNTS)
         self.exploration_log = check_choice("exploration_log", exploration_log, EXPLORATION_LOGS)
         super().__init__(
@@ -167,7 +154,6 @@ class ERTSQ(TreeModelAlgorithm):
             planner=planner,
             planner_window=planner_window,
             planner_timeout=planner_timeout,
-            planner_start_method=planner_start_method,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -180,26 +166,14 @@ class ERTSQ(TreeModelAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    @property
-    def _counts_per_cell(self) -> bool:
-        return self.planning_counts == "cell"
-
-    @property
-    def planning_rule(self) -> int:
-        """The kernels' ``rule``: eq. 13 with the bits of this model's reading (sb3_ertsq.planning.tree_planning)."""
-        rule = PLAN_EQ13 if self.delta_q_scale == "absolute" else PLAN_EQ13_RELATIVE
-        rule |= {"latest": 0, "accumulated": PLAN_ACCUMULATED, "predicted": PLAN_PREDICTED}[self.delta_q]
-        rule |= PLAN_CELL_COUNTS if self.planning_counts == "cell" else 0
-        rule |= PLAN_LOG1P if self.exploration_log == "log1p" else 0
-        return rule
-
-    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return tree_planning_step, (
-            self.planning_rule,
-            self.planning_steps,
-            self.beta,
-            self.gamma,
-            self.epsilon,
-            self.exploration_weight,
-            self.unvisited_count,
-        )
+    def _planning_rule(self) -> dict[str, Any]:
+        """The planning action of Algorithm 4, step 3, as the record's fields: eq. 13 with this model's reading."""
+        return {
+            "planning_action": EQ13_ACTION,
+            "exploration_weight": self.exploration_weight,
+            "unvisited_count": self.unvisited_count,
+            "delta_q": DELTA_Q_READINGS[self.delta_q],
+            "relative_delta_q": self.delta_q_scale == "relative",
+            "counts_per_cell": self.planning_counts == "cell",
+            "log1p": self.exploration_log == "log1p",
+        }

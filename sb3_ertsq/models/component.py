@@ -4,10 +4,11 @@ A component's whole state is a few preallocated numpy arrays, so that compiled k
 save/load restores it bit-exactly as torch buffers, and another process can work on it through shared memory.
 Each component:
 
-- lists its arrays in ``ARRAY_NAMES``, in the argument order of its njit functions, each an attribute of the same name;
+- lists its arrays in ``ARRAY_NAMES``, each an attribute of the same name and a field of its StructRef
+  (``struct_class``), which is how compiled code takes the component: whole, never as loose arrays;
 - allocates fresh arrays from its constructor arguments, which :attr:`config` gives back, and says beforehand how
   many bytes they take (:meth:`array_bytes`, so that a too large model is refused before it is allocated);
-- returns its live arrays by name from :meth:`arrays` (``kernel(*component.arrays().values(), ...)``);
+- returns its live arrays by name from :meth:`arrays`, and a StructRef over them from :meth:`struct`;
 - is rebuilt over given arrays by :meth:`from_arrays`, which checks names, shapes and dtypes and then the
   component's own invariants (:meth:`validate`, a ``ValueError`` naming what is broken).
 
@@ -22,6 +23,9 @@ from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
+from numba.experimental import structref
+
+from sb3_ertsq.core.structs import make_struct
 
 SelfComponent = TypeVar("SelfComponent", bound="ModelComponent")
 
@@ -30,6 +34,8 @@ class ModelComponent(ABC):
     """Base of the model components: arrays by name, their configuration, and rebuilding from saved arrays."""
 
     ARRAY_NAMES: ClassVar[tuple[str, ...]]
+    # the StructRef compiled code takes the component as (its fields: ARRAY_NAMES; sb3_ertsq.core.structs)
+    struct_class: ClassVar[type[structref.StructRefProxy]]
     # the name used in error messages ("the tree model", "I_R", ...)
     description: ClassVar[str]
 
@@ -50,6 +56,16 @@ class ModelComponent(ABC):
     def arrays(self) -> dict[str, np.ndarray]:
         """The component's whole state: its live arrays (not copies), in ``ARRAY_NAMES`` order."""
         return {name: getattr(self, name) for name in self.ARRAY_NAMES}
+
+    def struct(self) -> Any:
+        """The component as compiled code takes it: a StructRef over its live arrays (made once per set of arrays)."""
+        arrays = self.arrays()
+        # the StructRef holds the arrays, so while it is cached their ids name them
+        key = tuple(id(array) for array in arrays.values())
+        if getattr(self, "_struct_key", None) != key:
+            self._struct = make_struct(self.struct_class, arrays)
+            self._struct_key = key
+        return self._struct
 
     @classmethod
     def from_arrays(
@@ -92,8 +108,3 @@ def adopt(what: str, value: Any, template: np.ndarray, copy: bool) -> np.ndarray
     if not (value.flags.c_contiguous and value.flags.writeable):
         raise ValueError(f"{what} must be C-contiguous and writeable to be adopted without a copy")
     return value
-
-
-def component_fields(prefix: str, component: type[ModelComponent]) -> tuple[str, ...]:
-    """The kernel fields of a model component's arrays: its buffers' names ``<prefix>_<array name>``."""
-    return tuple(f"{prefix}_{name}" for name in component.ARRAY_NAMES)

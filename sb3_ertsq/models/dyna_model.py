@@ -20,8 +20,9 @@ array            shape, dtype      content
                                    first-observed order; -1 after them
 ===============  ================  ==========================================================================
 
-Every operation is an ``@numba.njit`` function over these arrays, callable from other compiled code;
-:class:`DynaModel` wraps them for construction, validation and introspection.
+Every operation is an ``@numba.njit`` function over the model's StructRef (:class:`DynaModelArrays`, the four arrays
+as fields), callable from other compiled code; :class:`DynaModel` wraps them for construction, validation and
+introspection.
 """
 
 from __future__ import annotations
@@ -30,27 +31,32 @@ from typing import Any
 
 import numba as nb
 import numpy as np
+from numba.experimental import structref
 
 from sb3_ertsq.core.rng import randint
+from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.core.validation import check_int
 from sb3_ertsq.models.component import ModelComponent
 
 ARRAY_NAMES = ("transitions", "rewards", "actions", "states")
 
 
+@structref.register
+class DynaModelArraysType(StructType):
+    pass
+
+
+class DynaModelArrays(structref.StructRefProxy):
+    """The Dyna model as compiled code takes it: its four arrays (module docstring) as fields."""
+
+
+define_struct(DynaModelArrays, DynaModelArraysType, ARRAY_NAMES)
+
+
 @nb.njit(cache=True, error_model="numpy")
-def model_update(
-    transitions: np.ndarray,
-    rewards: np.ndarray,
-    actions: np.ndarray,
-    states: np.ndarray,
-    s: int,
-    a: int,
-    s_next: int,
-    reward: float,
-    terminal: bool,
-) -> bool:
+def model_update(model: Any, s: int, a: int, s_next: int, reward: float, terminal: bool) -> bool:
     """Algorithm 1 step 4: Model(s, a) <- (s', r, terminal), overwriting; returns whether (s, a) was new."""
+    transitions, actions, states = model.transitions, model.actions, model.states
     new_pair = transitions[s, a, 0] < 0
     if new_pair:
         n_actions_taken = actions[s, 0]
@@ -64,16 +70,17 @@ def model_update(
         actions[s, n_actions_taken + 1] = a
     transitions[s, a, 0] = s_next
     transitions[s, a, 1] = 1 if terminal else 0
-    rewards[s, a] = reward
+    model.rewards[s, a] = reward
     return new_pair
 
 
 @nb.njit(cache=True, error_model="numpy")
-def model_sample(actions: np.ndarray, states: np.ndarray, rng: np.ndarray) -> tuple[int, int]:
+def model_sample(model: Any, rng: np.ndarray) -> tuple[int, int]:
     """Algorithm 1 steps 5-6: a uniform observed state, then a uniform action taken there (two draws from ``rng``).
 
     Returns (-1, -1), drawing nothing, while no transition has been observed.
     """
+    actions, states = model.actions, model.states
     n_states = states[0]
     if n_states == 0:
         return -1, -1
@@ -98,7 +105,7 @@ def _first_occurrence_list(name: str, row: np.ndarray, bound: int) -> np.ndarray
 class DynaModel(ModelComponent):
     """The last-seen tabular model of Dyna-Q (paper Algorithm 1); layout in the module docstring.
 
-    The arrays are public attributes; pass :meth:`arrays` to the compiled kernels. The wrapper's own methods are for
+    The arrays are public attributes; compiled kernels take :meth:`struct`. The wrapper's own methods are for
     tests, introspection and Python-side use; they call the same compiled functions.
 
     :param n_cells: number of discrete states S (Q-table rows, >= 1)
@@ -106,6 +113,7 @@ class DynaModel(ModelComponent):
     """
 
     ARRAY_NAMES = ARRAY_NAMES
+    struct_class = DynaModelArrays
     description = "Dyna model"
     transitions: np.ndarray
     rewards: np.ndarray
@@ -217,9 +225,7 @@ class DynaModel(ModelComponent):
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
-        return bool(
-            model_update(self.transitions, self.rewards, self.actions, self.states, s, a, s_next, reward, bool(terminal))
-        )
+        return bool(model_update(self.struct(), s, a, s_next, reward, bool(terminal)))
 
     def predict(self, s: int, a: int) -> tuple[int, float, bool]:
         """Model(s, a) = (s', r, terminal); ValueError if (s, a) was never observed."""

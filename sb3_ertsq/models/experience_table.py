@@ -28,8 +28,9 @@ array           shape, dtype    content
 Slots ``0 .. size-1`` are always the stored experiences (slots fill in order, then are overwritten in place), and
 ``size == min(n_added, M)`` under both rules; uniform sampling draws a slot in ``[0, size)``.
 
-Every operation is an ``@numba.njit`` function over these arrays, callable from other compiled code;
-:class:`ExperienceTable` wraps them for construction, validation and introspection.
+Every operation is an ``@numba.njit`` function over the table's StructRef (:class:`ExperienceTableArrays`, the four
+arrays as fields), callable from other compiled code; :class:`ExperienceTable` wraps them for construction,
+validation and introspection.
 """
 
 from __future__ import annotations
@@ -38,8 +39,10 @@ from typing import Any
 
 import numba as nb
 import numpy as np
+from numba.experimental import structref
 
 from sb3_ertsq.core.rng import randint
+from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.core.validation import check_choice, check_int
 from sb3_ertsq.models.component import ModelComponent
 
@@ -54,6 +57,18 @@ CTR_RULE, CTR_SIZE, CTR_ADDED = 0, 1, 2
 N_COUNTERS = 3
 
 ARRAY_NAMES = ("transitions", "rewards", "heap", "counters")
+
+
+@structref.register
+class ExperienceTableArraysType(StructType):
+    pass
+
+
+class ExperienceTableArrays(structref.StructRefProxy):
+    """The experience table as compiled code takes it: its four arrays (module docstring) as fields."""
+
+
+define_struct(ExperienceTableArrays, ExperienceTableArraysType, ARRAY_NAMES)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -113,22 +128,13 @@ def _write(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def table_add(
-    transitions: np.ndarray,
-    rewards: np.ndarray,
-    heap: np.ndarray,
-    counters: np.ndarray,
-    s: int,
-    a: int,
-    s_next: int,
-    reward: float,
-    terminal: bool,
-) -> int:
+def table_add(table: Any, s: int, a: int, s_next: int, reward: float, terminal: bool) -> int:
     """Offer experience (s, a, s', r, terminal) to the table; returns the slot it was written to, -1 if it was dropped.
 
     Only the ``"reward"`` rule drops a new experience (when full and ``reward`` is not above the lowest stored).
     Raises ValueError for a NaN reward, which would break the heap order.
     """
+    transitions, rewards, heap, counters = table.transitions, table.rewards, table.heap, table.counters
     if reward != reward:
         raise ValueError("experience table: the reward is NaN")
     capacity = transitions.shape[0]
@@ -159,9 +165,9 @@ def table_add(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def table_sample(counters: np.ndarray, rng: np.ndarray) -> int:
+def table_sample(table: Any, rng: np.ndarray) -> int:
     """A slot drawn uniformly from the stored experiences (one draw from ``rng``); -1, drawing nothing, if empty."""
-    size = counters[CTR_SIZE]
+    size = table.counters[CTR_SIZE]
     if size == 0:
         return -1
     return randint(rng, size)
@@ -170,7 +176,7 @@ def table_sample(counters: np.ndarray, rng: np.ndarray) -> int:
 class ExperienceTable(ModelComponent):
     """The experience table of Q-learning with experience replay (paper ref. [18]); layout in the module docstring.
 
-    The arrays are public attributes; pass :meth:`arrays` to the compiled kernels. The wrapper's own methods are for
+    The arrays are public attributes; compiled kernels take :meth:`struct`. The wrapper's own methods are for
     tests, introspection and Python-side use; they call the same compiled functions.
 
     :param buffer_size: capacity M, the number of experiences kept (>= 1)
@@ -180,6 +186,7 @@ class ExperienceTable(ModelComponent):
     """
 
     ARRAY_NAMES = ARRAY_NAMES
+    struct_class = ExperienceTableArrays
     description = "experience table"
     transitions: np.ndarray
     rewards: np.ndarray
@@ -301,11 +308,7 @@ class ExperienceTable(ModelComponent):
         reward = float(reward)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward}")
-        return int(
-            table_add(
-                self.transitions, self.rewards, self.heap, self.counters, int(s), int(a), int(s_next), reward, bool(terminal)
-            )
-        )
+        return int(table_add(self.struct(), int(s), int(a), int(s_next), reward, bool(terminal)))
 
     def experience(self, slot: int) -> tuple[int, int, int, float, bool]:
         """The experience ``(s, a, s', r, terminal)`` stored in ``slot`` (in ``[0, size)``)."""

@@ -9,31 +9,23 @@ stored states again. Q and ΔQ need no mending: every update of them is a single
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba as nb
 import numpy as np
 
 from sb3_ertsq.core.rng import seed_state
 from sb3_ertsq.models.state_memory import SIZE, StateMemory
-from sb3_ertsq.models.tree.kernels import tree_add_sample, tree_split_key, tree_try_split
+from sb3_ertsq.models.tree.kernels import tree_insert
 from sb3_ertsq.models.tree.layout import DELTA_SCALE, RING_POS, RING_SIZE, s_delta_col, s_reward_col, s_terminal_col
 from sb3_ertsq.models.tree.model import TreeModel
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _replay_samples(
-    old_sample_int: np.ndarray,
-    old_sample_float: np.ndarray,
-    old_meta: np.ndarray,
-    old_params: np.ndarray,
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-) -> int:
-    """Insert the old tree's stored samples, oldest first, into the fresh tree; returns how many were replayed."""
+def _replay_samples(old: Any, fresh: Any) -> int:
+    """Insert the ``old`` tree's stored samples, oldest first, into the ``fresh`` one (both :class:`TreeArrays`);
+    returns how many were replayed."""
+    old_sample_int, old_sample_float, old_meta, old_params = old.sample_int, old.sample_float, old.meta, old.params
     memory = old_sample_int.shape[0]
     n_dims = (old_sample_float.shape[1] - 2) // 2
     size = min(max(old_meta[RING_SIZE], 0), memory)
@@ -45,17 +37,12 @@ def _replay_samples(
         slot = (start + i) % memory
         action = old_sample_int[slot, 1]
         row = old_sample_float[slot]
-        if not (0 <= action < leaf_stats.shape[1]) or not np.all(np.isfinite(row)):
+        if not (0 <= action < fresh.leaf_stats.shape[1]) or not np.all(np.isfinite(row)):
             continue  # the slot the planner was writing when it died
         for d in range(n_dims):
             state[d] = row[d]
             next_state[d] = row[d] + row[s_delta_col(n_dims) + d] * old_params[DELTA_SCALE + d]
-        leaf = tree_add_sample(
-            node_int, node_float, leaf_stats, sample_int, sample_float, meta, params,
-            state, action, next_state, row[s_reward_col(n_dims)], row[s_terminal_col(n_dims)] > 0.5,
-        )  # fmt: skip
-        if tree_split_key(leaf_stats, params, leaf, action) >= 0:
-            tree_try_split(node_int, node_float, leaf_stats, sample_int, sample_float, meta, params, leaf, action)
+        tree_insert(fresh, state, action, next_state, row[s_reward_col(n_dims)], row[s_terminal_col(n_dims)] > 0.5)
         replayed += 1
     return replayed
 
@@ -68,9 +55,7 @@ def repair_tree(tree: TreeModel) -> str | None:
     except ValueError as error:
         problem = str(error)
     fresh = TreeModel(**tree.config)
-    replayed = _replay_samples(
-        tree.sample_int, tree.sample_float, tree.meta, tree.params, *(fresh.arrays()[name] for name in TreeModel.ARRAY_NAMES)
-    )
+    replayed = _replay_samples(tree.struct(), fresh.struct())
     for name, array in fresh.arrays().items():
         np.copyto(getattr(tree, name), array)
     tree.validate()
@@ -101,8 +86,7 @@ def prepare_repairs(tree: TreeModel, memory: StateMemory) -> None:
     after a killed planner never waits for a compile (several seconds on a cold cache)."""
     fresh = TreeModel(**tree.config)
     fresh.validate()
-    arrays = [fresh.arrays()[name] for name in TreeModel.ARRAY_NAMES]
-    _replay_samples(fresh.sample_int, fresh.sample_float, fresh.meta, fresh.params, *arrays)
+    _replay_samples(fresh.struct(), TreeModel(**tree.config).struct())
     empty = StateMemory(**memory.config)
     empty.validate()
     empty.record(memory.rows[0].copy(), seed_state(0))

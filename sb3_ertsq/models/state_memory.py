@@ -13,8 +13,9 @@ Arrays (d = state dimensions, C = ``capacity``, H = the hash table size, a power
   deletion by backward shift (no tombstones), so probe chains stay short under any insert/evict sequence.
 - ``meta`` (2,) int64: ``[size, n_seen]`` (n_seen = distinct states offered, the reservoir's n).
 
-The njit functions ``state_memory_record(rows, table, meta, state, rng)`` and
-``state_memory_draw(meta, rng)`` are what the compiled learning loop calls.
+Compiled code takes I_R as its StructRef :class:`StateMemoryArrays` (the three arrays as fields): the njit functions
+``state_memory_record(memory, state, rng)`` and ``state_memory_draw(memory, rng)`` are what the compiled learning
+loop calls.
 """
 
 from __future__ import annotations
@@ -24,8 +25,10 @@ from typing import Any
 
 import numba as nb
 import numpy as np
+from numba.experimental import structref
 
 from sb3_ertsq.core.rng import RNG_STATE_SIZE, randint
+from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.core.validation import check_int, check_vector
 from sb3_ertsq.models.component import ModelComponent
 
@@ -33,6 +36,18 @@ SIZE, N_SEEN = 0, 1
 META_SIZE = 2
 ARRAY_NAMES = ("rows", "table", "meta")
 _MANTISSA_SCALE = 9007199254740992.0  # 2**53
+
+
+@structref.register
+class StateMemoryArraysType(StructType):
+    pass
+
+
+class StateMemoryArrays(structref.StructRefProxy):
+    """I_R as compiled code takes it: ``rows``, ``table`` and ``meta`` (module docstring) as fields."""
+
+
+define_struct(StateMemoryArrays, StateMemoryArraysType, ARRAY_NAMES)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -101,11 +116,12 @@ def _delete(rows: np.ndarray, table: np.ndarray, row: int) -> None:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def state_memory_record(rows: np.ndarray, table: np.ndarray, meta: np.ndarray, state: np.ndarray, rng: np.ndarray) -> int:
+def state_memory_record(memory: Any, state: np.ndarray, rng: np.ndarray) -> int:
     """Algorithm 2 step 4 with a reservoir: the row now holding ``state``, or -1 when the reservoir declined it.
 
     A state already present is left alone (its row is returned, no random draw). ``state`` must be finite.
     """
+    rows, table, meta = memory.rows, memory.table, memory.meta
     slot, row = _find(rows, table, state)
     if row < 0:
         meta[N_SEEN] += 1
@@ -128,8 +144,9 @@ def state_memory_record(rows: np.ndarray, table: np.ndarray, meta: np.ndarray, s
 
 
 @nb.njit(cache=True, error_model="numpy")
-def state_memory_draw(meta: np.ndarray, rng: np.ndarray) -> int:
+def state_memory_draw(memory: Any, rng: np.ndarray) -> int:
     """Algorithm 4 step 2: a uniformly drawn row of I_R, or -1 when it is empty."""
+    meta = memory.meta
     if meta[SIZE] == 0:
         return -1
     return randint(rng, meta[SIZE])
@@ -184,6 +201,7 @@ class StateMemory(ModelComponent):
     """
 
     ARRAY_NAMES = ARRAY_NAMES
+    struct_class = StateMemoryArrays
     description = "state memory (I_R)"
 
     def __init__(self, n_dims: int, capacity: int) -> None:
@@ -222,11 +240,11 @@ class StateMemory(ModelComponent):
 
     def record(self, state: Any, rng: np.ndarray) -> int:
         """Record ``state`` (Algorithm 2 step 4); the row holding it, or -1 when the reservoir declined it."""
-        return int(state_memory_record(self.rows, self.table, self.meta, self._state(state), self._rng(rng)))
+        return int(state_memory_record(self.struct(), self._state(state), self._rng(rng)))
 
     def draw(self, rng: np.ndarray) -> np.ndarray:
         """A uniformly drawn recorded state (a copy); ValueError when nothing was recorded."""
-        row = int(state_memory_draw(self.meta, self._rng(rng)))
+        row = int(state_memory_draw(self.struct(), self._rng(rng)))
         if row < 0:
             raise ValueError("I_R is empty: record a state first")
         return self.rows[row].copy()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from multiprocessing.context import BaseContext
 from typing import Any
 
 import numpy as np
@@ -12,11 +11,14 @@ from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
+from sb3_ertsq.core.structs import make_struct
 from sb3_ertsq.core.validation import check_int, check_real
 from sb3_ertsq.erts_q.erts_q import ERTSQ
-from sb3_ertsq.planning.tree_planning import DEFAULT_PLANNER, TABLE_I_STATE_VARIANCE_IN_RANGES
-from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_problems, new_heap
+from sb3_ertsq.planning.tree_algorithm import DEFAULT_PLANNER, TABLE_I_STATE_VARIANCE_IN_RANGES
+from sb3_ertsq.prioritized_erts_q.priority_queue import ARRAY_NAMES as QUEUE_ARRAYS
+from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, PriorityQueueArrays, heap_problems, new_heap
 from sb3_ertsq.prioritized_erts_q.sweeping import (
+    HYPERPARAMETERS,
     N_SWEEP_STATS,
     SWEEP_POPS,
     SWEEP_PUSHES,
@@ -80,7 +82,6 @@ class PrioritizedERTSQ(ERTSQ):
     :param planner: only ``"inline"``: the queue is written by the real step and read by planning in one loop
     :param planner_window: async: how many real steps planning may fall behind acting (>= n_envs)
     :param planner_timeout: seconds the learner waits for the planner process before raising PlannerTimeoutError
-    :param planner_start_method: the multiprocessing start method or context of the planner process
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid and of the tree's root, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -93,7 +94,8 @@ class PrioritizedERTSQ(ERTSQ):
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
 
-    kernel_arrays = PrioritizedPlanningArrays
+    step_struct = PrioritizedPlanningArrays
+    hyperparameter_record = HYPERPARAMETERS
     planner_modes = ("inline",)
 
     def __init__(
@@ -127,7 +129,6 @@ class PrioritizedERTSQ(ERTSQ):
         planner: str = DEFAULT_PLANNER,
         planner_window: int = 256,
         planner_timeout: float = 30.0,
-        planner_start_method: str | BaseContext | None = None,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -175,7 +176,6 @@ class PrioritizedERTSQ(ERTSQ):
             planner=planner,
             planner_window=planner_window,
             planner_timeout=planner_timeout,
-            planner_start_method=planner_start_method,
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
@@ -217,17 +217,16 @@ class PrioritizedERTSQ(ERTSQ):
             problems.append("predecessors name (state, action) keys outside I_R")
         return problems
 
-    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return prioritized_step, (
-            self.planning_rule,
-            self.planning_steps,
-            self.beta,
-            self.gamma,
-            self.epsilon,
-            self.exploration_weight,
-            self.unvisited_count,
-            self.priority_threshold,
-        )
+    def _step_kernel(self) -> Callable[..., int]:
+        return prioritized_step
+
+    def _hyperparameters(self) -> dict[str, Any]:
+        return {**super()._hyperparameters(), "priority_threshold": self.priority_threshold}
+
+    def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
+        # the queue's four buffers as the heap's StructRef
+        queue = {name: self.learner_state.view(f"queue_{name}") for name in QUEUE_ARRAYS}
+        return {**super()._transient_kernel_arrays(), "queue": make_struct(PriorityQueueArrays, queue)}
 
     @property
     def queue_size(self) -> int:

@@ -11,11 +11,29 @@ Four arrays, so that the heap lives in a model's saved arrays and in numba kerne
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba as nb
 import numpy as np
+from numba.experimental import structref
+
+from sb3_ertsq.core.structs import StructType, define_struct
 
 SIZE = 0
 N_META = 1
+ARRAY_NAMES = ("keys", "priorities", "position", "meta")
+
+
+@structref.register
+class PriorityQueueArraysType(StructType):
+    pass
+
+
+class PriorityQueueArrays(structref.StructRefProxy):
+    """The heap as compiled code takes it: ``keys``, ``priorities``, ``position`` and ``meta`` (of :func:`new_heap`)."""
+
+
+define_struct(PriorityQueueArrays, PriorityQueueArraysType, ARRAY_NAMES)
 
 
 def new_heap(n_keys: int) -> dict[str, np.ndarray]:
@@ -61,10 +79,9 @@ def _sift_down(keys: np.ndarray, priorities: np.ndarray, position: np.ndarray, s
 
 
 @nb.njit(cache=True)
-def heap_push(
-    keys: np.ndarray, priorities: np.ndarray, position: np.ndarray, meta: np.ndarray, key: int, priority: float
-) -> None:
+def heap_push(queue: Any, key: int, priority: float) -> None:
     """Insert ``key`` with ``priority``; a key already queued keeps the larger of its two priorities."""
+    keys, priorities, position, meta = queue.keys, queue.priorities, queue.position, queue.meta
     i = position[key]
     if i >= 0:
         if priority > priorities[i]:
@@ -80,8 +97,9 @@ def heap_push(
 
 
 @nb.njit(cache=True)
-def heap_pop(keys: np.ndarray, priorities: np.ndarray, position: np.ndarray, meta: np.ndarray) -> tuple[int, float]:
+def heap_pop(queue: Any) -> tuple[int, float]:
     """Remove and return (key, priority) of the largest priority; (-1, 0.0) when the heap is empty."""
+    keys, priorities, position, meta = queue.keys, queue.priorities, queue.position, queue.meta
     size = meta[SIZE]
     if size == 0:
         return -1, 0.0

@@ -28,16 +28,15 @@ from typing import Any
 import numba as nb
 from numba.experimental import structref
 
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, q_target, real_updates_tracking, step_fault
+from sb3_ertsq.common.kernels import define_step_struct, next_actions, q_target, real_updates_tracking, step_fault
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
-from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
-from sb3_ertsq.models.component import component_fields
+from sb3_ertsq.core.records import record_dtype
+from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.models.state_memory import SIZE as STORED_STATES
-from sb3_ertsq.models.state_memory import StateMemory
-from sb3_ertsq.models.tree.model import TreeModel
 from sb3_ertsq.planning.tree_planning import (
-    PLAN_ACCUMULATED,
+    DELTA_Q_ACCUMULATED,
     TRANSIENT_FIELDS,
+    TREE_PLANNING_FIELDS,
     learn_transition,
     planning_update,
     recorded_state_leaf,
@@ -45,18 +44,12 @@ from sb3_ertsq.planning.tree_planning import (
     simulated_update,
 )
 from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_pop, heap_push
-from sb3_ertsq.representation.uniform_grid import cell_of
+from sb3_ertsq.representation.base import row_of
 
-# The queue's and the predecessors' arrays (learner state, saved with the model).
-SWEEP_FIELDS = (
-    "queue_keys",
-    "queue_priorities",
-    "queue_position",
-    "queue_meta",
-    "predecessors",
-    "predecessor_count",
-    "sweep_stats",
-)
+# The record of PrioritizedERTSQ: the tree methods' (sb3_ertsq.planning.tree_planning), and θ.
+HYPERPARAMETERS = record_dtype({**TREE_PLANNING_FIELDS, "priority_threshold": float})
+# The predecessors' arrays (learner state, saved with the model); the queue is ``queue`` (its own StructRef).
+SWEEP_FIELDS = ("queue", "predecessors", "predecessor_count", "sweep_stats")
 # sweep_stats: pops (planning updates drawn from the queue), pushes (insertions or raised priorities)
 SWEEP_POPS = 0
 SWEEP_PUSHES = 1
@@ -64,7 +57,7 @@ N_SWEEP_STATS = 2
 
 
 @structref.register
-class PrioritizedPlanningArraysType(KernelArraysType):
+class PrioritizedPlanningArraysType(StructType):
     pass
 
 
@@ -72,23 +65,16 @@ class PrioritizedPlanningArrays(structref.StructRefProxy):
     """:class:`~sb3_ertsq.planning.tree_planning.TreePlanningArrays` plus the priority queue and the predecessors."""
 
 
-define_kernel_arrays(
+define_step_struct(
     PrioritizedPlanningArrays,
     PrioritizedPlanningArraysType,
-    (
-        *component_fields("tree", TreeModel),
-        *component_fields("recorded_states", StateMemory),
-        "delta_q",
-        "cell_plan_counts",
-        *SWEEP_FIELDS,
-        *TRANSIENT_FIELDS,
-    ),
+    ("tree", "recorded_states", "delta_q", "cell_plan_counts", *SWEEP_FIELDS, *TRANSIENT_FIELDS),
 )
 
 
 @nb.njit(cache=True, error_model="numpy")
 def queue_pair(a: Any, key: int, priority: float) -> None:
-    heap_push(a.queue_keys, a.queue_priorities, a.queue_position, a.queue_meta, key, priority)
+    heap_push(a.queue, key, priority)
     a.sweep_stats[SWEEP_PUSHES] += 1
 
 
@@ -105,11 +91,11 @@ def file_predecessor(a: Any, cell: int, key: int) -> None:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def queue_predecessors(a: Any, s: int, gamma: float, threshold: float) -> None:
+def queue_predecessors(a: Any, h: Any, s: int) -> None:
     """Queue the filed predecessors of cell ``s`` that the tree still predicts to lead into s, by the size of the
     update the prediction would make now (when above θ)."""
     n_actions = a.q.shape[1]
-    n_rows = a.recorded_states_meta[STORED_STATES]
+    n_rows = a.recorded_states.meta[STORED_STATES]
     filled = min(a.predecessor_count[s], a.predecessors.shape[1])
     for j in range(filled):
         key = a.predecessors[s, j]
@@ -120,47 +106,38 @@ def queue_predecessors(a: Any, s: int, gamma: float, threshold: float) -> None:
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
         if not known or s_next != s:
             continue
-        s_row = cell_of(a.recorded_states_rows[row], a.grid_low, a.grid_high, a.grid_bins)
-        priority = abs(q_target(a.q, reward, s_next, terminal, gamma) - a.q[s_row, action])
-        if priority > threshold:
+        s_row = row_of(a.representation, a.recorded_states.rows[row])
+        priority = abs(q_target(a.q, reward, s_next, terminal, h.gamma) - a.q[s_row, action])
+        if priority > h.priority_threshold:
             queue_pair(a, key, priority)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def sweep_update(a: Any, rule: int, learning_rate: float, gamma: float, threshold: float) -> bool:
+def sweep_update(a: Any, h: Any) -> bool:
     """One planning update from the queue: pop the largest pair, update it from the tree's prediction (Algorithm 4,
     steps 4-6), queue its cell's predecessors. False when the update would make Q non-finite (not applied)."""
-    key, _ = heap_pop(a.queue_keys, a.queue_priorities, a.queue_position, a.queue_meta)
+    key, _ = heap_pop(a.queue)
     n_actions = a.q.shape[1]
     row, action = key // n_actions, key % n_actions
     leaf = recorded_state_leaf(a, row)
-    s = cell_of(a.recorded_states_rows[row], a.grid_low, a.grid_high, a.grid_bins)
+    s = row_of(a.representation, a.recorded_states.rows[row])
     a.sweep_stats[SWEEP_POPS] += 1
-    if not simulated_update(a, row, leaf, s, action, learning_rate, gamma, rule):
+    if not simulated_update(a, h, row, leaf, s, action):
         return False
-    queue_predecessors(a, s, gamma, threshold)
+    queue_predecessors(a, h, s)
     return True
 
 
 @nb.njit(cache=True, error_model="numpy")
-def prioritized_step(
-    a: Any,
-    rule: int,
-    planning_steps: int,
-    learning_rate: float,
-    gamma: float,
-    exploration_rate: float,
-    exploration_weight: float,
-    unvisited_count: float,
-    threshold: float,
-) -> int:
+def prioritized_step(a: Any) -> int:
     """One real step of PrioritizedERTSQ over a :class:`PrioritizedPlanningArrays`; a fault code or 0."""
-    fault = step_fault(a, learning_rate, gamma)
+    h = a.hyperparameters[0]
+    fault = step_fault(a, h)
     if fault:
         return fault
     # Algorithm 2, step 6: eq. 3 on the real transitions; |δ| of each is kept in delta_q (its priority; with
     # delta_q="accumulated", the error the pair gathered since it was last planned)
-    real_updates_tracking(a, learning_rate, gamma, (rule & PLAN_ACCUMULATED) != 0)
+    real_updates_tracking(a, h, h.delta_q == DELTA_Q_ACCUMULATED)
     n_actions = a.q.shape[1]
     for k in range(a.state.shape[0]):
         # steps 4 and 7, then the pair is filed as a predecessor of the cell it led into, and queued
@@ -170,16 +147,15 @@ def prioritized_step(
         key = row * n_actions + a.actions[k]
         file_predecessor(a, a.next_cell[k], key)
         priority = a.delta_q[a.cell[k], a.actions[k]]
-        if priority > threshold:
+        if priority > h.priority_threshold:
             queue_pair(a, key, priority)
     # step 8: T planning updates per real step, from the queue while it holds pairs, else eq. 13
-    for _ in range(planning_steps * a.state.shape[0]):
-        if a.queue_meta[SIZE] > 0:
-            ok = sweep_update(a, rule, learning_rate, gamma, threshold)
+    for _ in range(h.planning_steps * a.state.shape[0]):
+        if a.queue.meta[SIZE] > 0:
+            ok = sweep_update(a, h)
         else:
-            ok = planning_update(a, rule, learning_rate, gamma, exploration_weight, unvisited_count)
+            ok = planning_update(a, h)
         if not ok:
             return NON_FINITE_PLANNING_UPDATE
-    advance(a)
-    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    next_actions(a, h)
     return OK

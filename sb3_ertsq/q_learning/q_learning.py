@@ -9,37 +9,41 @@ from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
-from sb3_ertsq.common.kernels import advance, epsilon_greedy, real_updates, step_fault
+from sb3_ertsq.common.kernels import define_step_struct, next_actions, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.faults import OK
-from sb3_ertsq.core.structs import KernelArraysType, define_kernel_arrays
+from sb3_ertsq.core.records import record_dtype
+from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.representation.uniform_grid import Bounds
+
+# The hyperparameters q_learning_step reads (sb3_ertsq.core.records): β, γ, ε.
+HYPERPARAMETERS = record_dtype({"learning_rate": float, "gamma": float, "exploration_rate": float})
 
 
 @structref.register
-class QLearningArraysType(KernelArraysType):
+class QLearningArraysType(StructType):
     pass
 
 
 class QLearningArrays(structref.StructRefProxy):
-    """The arrays of one QLearning step: the common step buffers only (``STEP_FIELDS``)."""
+    """The fields of one QLearning step: the step's only (``STEP_FIELDS``)."""
 
 
-define_kernel_arrays(QLearningArrays, QLearningArraysType, ())
+define_step_struct(QLearningArrays, QLearningArraysType, ())
 
 
 @nb.njit(cache=True, error_model="numpy")
-def q_learning_step(a: Any, learning_rate: float, gamma: float, exploration_rate: float) -> int:
-    """One real step of Q-learning over the arrays ``a`` (:class:`QLearningArrays`); returns a fault code or 0."""
-    fault = step_fault(a, learning_rate, gamma)
+def q_learning_step(a: Any) -> int:
+    """One real step of Q-learning over ``a`` (:class:`QLearningArrays`); returns a fault code or 0."""
+    h = a.hyperparameters[0]
+    fault = step_fault(a, h)
     if fault:
         return fault
     # eq. 3 on the real transition (Algorithm 2, step 6)
-    real_updates(a, learning_rate, gamma)
-    advance(a)
+    real_updates(a, h)
     # Algorithm 2, step 2: the next action
-    epsilon_greedy(a.q, a.cell, exploration_rate, a.rng, a.actions)
+    next_actions(a, h)
     return OK
 
 
@@ -72,7 +76,8 @@ class QLearning(TabularAlgorithm):
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
 
-    kernel_arrays = QLearningArrays
+    step_struct = QLearningArrays
+    hyperparameter_record = HYPERPARAMETERS
 
     def __init__(
         self,
@@ -116,5 +121,5 @@ class QLearning(TabularAlgorithm):
             _init_setup_model=_init_setup_model,
         )
 
-    def _step_kernel(self) -> tuple[Callable[..., int], tuple[Any, ...]]:
-        return q_learning_step, (self.beta, self.gamma, self.epsilon)
+    def _step_kernel(self) -> Callable[..., int]:
+        return q_learning_step

@@ -1,17 +1,25 @@
 """discrete(·) of the paper (section 3.1): a uniform grid over a Box, the package's first representation.
 
 Cells are numbered row-major, first dimension most significant, as :class:`gymnasium.wrappers.DiscretizeObservation`
-numbers them; a point outside the bounds goes to the edge cell.
+numbers them; a point outside the bounds goes to the edge cell. Each point activates one row, its cell, with weight
+1. Compiled code takes the grid as :class:`UniformGridArrays` (its bounds and bins) through the seam's
+:func:`~sb3_ertsq.representation.base.row_of` and :func:`~sb3_ertsq.representation.base.active_rows`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numba as nb
 import numpy as np
 from gymnasium import spaces
+from numba.core.extending import overload
+from numba.experimental import structref
+
+from sb3_ertsq.core.structs import StructType, define_struct, make_struct
+from sb3_ertsq.representation.base import Representation, active_rows, row_of
 
 # A grid's (low, high) bounds, as the algorithms' ``bounds`` argument takes them
 Bounds = tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray]
@@ -40,7 +48,44 @@ def cells_of(points: np.ndarray, low: np.ndarray, high: np.ndarray, bins: np.nda
         out[k] = cell_of(points[k], low, high, bins)
 
 
-class UniformGrid:
+@structref.register
+class UniformGridArraysType(StructType):
+    pass
+
+
+class UniformGridArrays(structref.StructRefProxy):
+    """A uniform grid as compiled code takes it: ``low`` (d,), ``high`` (d,) float64 and ``bins`` (d,) int64."""
+
+
+define_struct(UniformGridArrays, UniformGridArraysType, ("low", "high", "bins"))
+
+
+@overload(row_of, inline="always")
+def _grid_row_of(representation: Any, point: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, point: Any) -> int:
+        return cell_of(point, representation.low, representation.high, representation.bins)
+
+    return impl
+
+
+@overload(active_rows, inline="always")
+def _grid_active_rows(representation: Any, point: Any, rows: Any, weights: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, point: Any, rows: Any, weights: Any) -> int:
+        # one active row, the cell, with weight 1
+        rows[0] = cell_of(point, representation.low, representation.high, representation.bins)
+        weights[0] = 1.0
+        return 1
+
+    return impl
+
+
+class UniformGrid(Representation):
     """A uniform grid of ``bins[d]`` cells over ``[low[d], high[d]]`` in each dimension d.
 
     :param bins: number of cells per dimension: one int for all, or one per dimension (each >= 1)
@@ -77,6 +122,24 @@ class UniformGrid:
     @property
     def n_dims(self) -> int:
         return int(self.low.size)
+
+    @property
+    def n_rows(self) -> int:
+        return self.n_cells
+
+    def kernel(self) -> Any:
+        """The grid as compiled code takes it (:class:`UniformGridArrays`; made once)."""
+        if getattr(self, "_kernel", None) is None:
+            self._kernel = make_struct(UniformGridArrays, {"low": self.low, "high": self.high, "bins": self.bins})
+        return self._kernel
+
+    def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cells = self.cells(points)
+        return cells[:, None], np.ones((cells.size, 1))
+
+    def __getstate__(self) -> dict[str, Any]:
+        # the compiled StructRef is rebuilt where it is needed, never pickled
+        return {name: value for name, value in self.__dict__.items() if name != "_kernel"}
 
     def cell(self, point: np.ndarray) -> int:
         return int(cell_of(np.asarray(point, dtype=np.float64).ravel(), self.low, self.high, self.bins))

@@ -8,10 +8,12 @@ and an index; :data:`CHECK_MESSAGES` says what each code means. Layout: :mod:`sb
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba as nb
 import numpy as np
 
-from sb3_ertsq.models.tree.kernels import _accumulate, tree_lookup
+from sb3_ertsq.models.tree.kernels import _accumulate, descend
 from sb3_ertsq.models.tree.layout import (
     BOX_LOW,
     COUNT,
@@ -161,7 +163,7 @@ def _check_samples(
         inside = np.all(state >= node_float[0, BOX_LOW : box_high_col(n_dims)]) and np.all(
             state <= node_float[0, box_high_col(n_dims) :]
         )
-        if not inside or tree_lookup(node_int, node_float, state) != leaf:
+        if not inside or descend(node_int, node_float, 0, state) != leaf:
             return 8, slot
         flag = sample_float[slot, s_terminal_col(n_dims)]
         if flag != 0.0 and flag != 1.0:
@@ -186,15 +188,10 @@ def _check_unused(node_int: np.ndarray, node_float: np.ndarray, leaf_stats: np.n
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_check(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-) -> tuple[int, int]:
-    """(error code, index) of the first broken structural invariant, (0, -1) when the arrays are a sound tree."""
+def tree_check(tree: Any) -> tuple[int, int]:
+    """(error code, index) of the first broken structural invariant, (0, -1) when the tree's arrays are a sound tree."""
+    node_int, node_float, leaf_stats = tree.node_int, tree.node_float, tree.leaf_stats
+    sample_int, sample_float, meta = tree.sample_int, tree.sample_float, tree.meta
     max_nodes, memory = node_int.shape[0], sample_int.shape[0]
     n_nodes, ring_pos, ring_size = meta[N_NODES], meta[RING_POS], meta[RING_SIZE]
     if not (

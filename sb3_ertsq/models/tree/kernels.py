@@ -3,8 +3,10 @@
 Lookup and prediction (eq. 14-17), storing a sample in the FIFO ring and the per-(leaf, action) lists and sums
 (Algorithm 3 steps 1-4), the split conditions (1 and (2 or 3)), the classification of Fig. 4, the candidate split
 values (eq. 7, 19, 20) and their scores (eq. 8-11), and the split itself. The arrays' layout is
-:mod:`sb3_ertsq.models.tree.layout`; ``*tree`` below stands for the seven arrays in ``ARRAY_NAMES`` order:
-``tree_insert(*tree, state, action, next_state, reward, terminal) -> bool``.
+:mod:`sb3_ertsq.models.tree.layout`. The functions other code calls (``tree_*``) take the tree whole, as its
+StructRef :class:`TreeArrays` (the seven arrays of ``ARRAY_NAMES`` as fields):
+``tree_insert(tree, state, action, next_state, reward, terminal) -> bool``; the helpers below them take the arrays
+they touch.
 
 Every function uses ``error_model="numpy"`` (a float division by zero gives inf/nan instead of raising): with
 Python's error model numba keeps an atomic reference-count increment and decrement of every array argument on each
@@ -15,12 +17,16 @@ that reference counting (~10 ns an array) on the per-step path.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
+from numba.experimental import structref
 
+from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.models.tree.layout import (
     AOM,
+    ARRAY_NAMES,
     BOX_LOW,
     C_DIM,
     C_RANGE,
@@ -69,6 +75,18 @@ from sb3_ertsq.models.tree.layout import (
     sum_terminal_col,
 )
 
+
+@structref.register
+class TreeArraysType(StructType):
+    pass
+
+
+class TreeArrays(structref.StructRefProxy):
+    """The tree model as compiled code takes it: its seven arrays (:mod:`sb3_ertsq.models.tree.layout`) as fields."""
+
+
+define_struct(TreeArrays, TreeArraysType, ARRAY_NAMES)
+
 # ---------------------------------------------------------------------------------------------------------------
 # Lookup and prediction (eq. 14-17)
 # ---------------------------------------------------------------------------------------------------------------
@@ -85,21 +103,26 @@ def descend(node_int: np.ndarray, node_float: np.ndarray, node: int, point: np.n
     return node
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def tree_descend(tree: Any, node: int, point: np.ndarray) -> int:
+    """The leaf under ``node`` whose box holds ``point`` (from the root: ``node = 0``)."""
+    return descend(tree.node_int, tree.node_float, node, point)
+
+
 @nb.njit(cache=True, error_model="numpy")
-def tree_lookup(node_int: np.ndarray, node_float: np.ndarray, state: np.ndarray) -> int:
+def tree_lookup(tree: Any, state: np.ndarray) -> int:
     """The leaf whose box holds ``state``, from the root. O(depth)."""
-    return descend(node_int, node_float, 0, state)
+    return descend(tree.node_int, tree.node_float, 0, state)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_predict_leaf(
-    leaf_stats: np.ndarray, params: np.ndarray, leaf: int, action: int, mu_out: np.ndarray
-) -> tuple[bool, float, bool]:
+def tree_predict_leaf(tree: Any, leaf: int, action: int, mu_out: np.ndarray) -> tuple[bool, float, bool]:
     """(known, r̄, terminal) of (leaf, action); ``mu_out`` (d,) receives μ_a^i in the state's units (eq. 14-15).
 
     ``known`` is False when the leaf stores no sample of ``action`` (``mu_out`` is then zero); terminal is
     predicted when more than half of the leaf's samples of ``action`` were terminal.
     """
+    leaf_stats, params = tree.leaf_stats, tree.params
     n_dims = mu_out.shape[0]
     n = leaf_stats[leaf, action, COUNT]
     if n <= 0.0:
@@ -114,23 +137,31 @@ def tree_predict_leaf(
     return True, reward, terminal
 
 
-@nb.njit(cache=True, error_model="numpy")
-def tree_predict(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    params: np.ndarray,
-    state: np.ndarray,
-    action: int,
-    mu_out: np.ndarray,
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def tree_predict_next(
+    tree: Any, leaf: int, action: int, state: np.ndarray, mu_out: np.ndarray, next_out: np.ndarray
 ) -> tuple[bool, float, bool]:
-    """:func:`tree_lookup` then :func:`tree_predict_leaf`: the next state is ``state + mu_out`` (eq. 17)."""
-    return tree_predict_leaf(leaf_stats, params, tree_lookup(node_int, node_float, state), action, mu_out)
+    """eq. 14-17 for ``state`` in ``leaf``: (known, r̄, terminal) as :func:`tree_predict_leaf`, and in ``next_out``
+    (d,) the predicted next state i_{t+1} = i_t + μ, kept inside the root's box (the state space)."""
+    known, reward, terminal = tree_predict_leaf(tree, leaf, action, mu_out)
+    if known:
+        node_float = tree.node_float
+        n_dims = state.shape[0]
+        for d in range(n_dims):
+            next_out[d] = min(max(state[d] + mu_out[d], node_float[0, BOX_LOW + d]), node_float[0, box_high_col(n_dims) + d])
+    return known, reward, terminal
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_count_planning(node_int: np.ndarray, leaf: int, action: int) -> None:
+def tree_predict(tree: Any, state: np.ndarray, action: int, mu_out: np.ndarray) -> tuple[bool, float, bool]:
+    """:func:`tree_lookup` then :func:`tree_predict_leaf`: the next state is ``state + mu_out`` (eq. 17)."""
+    return tree_predict_leaf(tree, tree_lookup(tree, state), action, mu_out)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def tree_count_planning(tree: Any, leaf: int, action: int) -> None:
     """One more planning update from ``leaf`` with ``action``: C_Node(i) and C_Node(i,a) of eq. 13."""
+    node_int = tree.node_int
     node_int[leaf, PLAN_COUNT] += 1
     node_int[leaf, PLAN_COUNT_A + action] += 1
 
@@ -197,24 +228,13 @@ def _recompute(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_add_sample(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    state: np.ndarray,
-    action: int,
-    next_state: np.ndarray,
-    reward: float,
-    terminal: bool,
-) -> int:
+def tree_add_sample(tree: Any, state: np.ndarray, action: int, next_state: np.ndarray, reward: float, terminal: bool) -> int:
     """Store one sample in its leaf, dropping the ring's oldest when ``memory`` are stored; returns the leaf.
 
-    The per-step half of :func:`tree_insert` (no split check), O(depth + d). ``state``/``next_state`` must be finite.
+    The first half of :func:`tree_insert` (no split check), O(depth + d). ``state``/``next_state`` must be finite.
     """
+    node_int, node_float, leaf_stats = tree.node_int, tree.node_float, tree.leaf_stats
+    sample_int, sample_float, meta, params = tree.sample_int, tree.sample_float, tree.meta, tree.params
     n_actions = leaf_stats.shape[1]
     n_dims = state.shape[0]
     memory = sample_int.shape[0]
@@ -450,23 +470,13 @@ def _best_candidate(table: np.ndarray, rows: int) -> int:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_split_candidates(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    leaf: int,
-    action: int,
-    key: int,
-    out: np.ndarray,
-) -> int:
+def tree_split_candidates(tree: Any, leaf: int, action: int, key: int, out: np.ndarray) -> int:
     """The candidate table of (leaf, action) classified by ``key`` (d_max, or d for reward) into ``out``.
 
     Returns the number of rows, or -1 when a group of the classification is empty.
     """
+    node_int, node_float, leaf_stats = tree.node_int, tree.node_float, tree.leaf_stats
+    sample_int, sample_float, meta = tree.sample_int, tree.sample_float, tree.meta
     n_actions = leaf_stats.shape[1]
     n_dims = node_float.shape[1] // 2
     members = _members(node_int, sample_int, n_actions, leaf, action, int(leaf_stats[leaf, action, COUNT]))
@@ -554,62 +564,40 @@ def _split(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_try_split(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    leaf: int,
-    action: int,
-) -> bool:
+def tree_try_split(tree: Any, leaf: int, action: int) -> bool:
     """Algorithm 3 steps 5-19 on (leaf, action): split when the conditions hold and a valid candidate exists."""
-    key = tree_split_key(leaf_stats, params, leaf, action)
+    key = tree_split_key(tree.leaf_stats, tree.params, leaf, action)
     # conditions 1 and (2 or 3); and room for two more nodes
-    if key < 0 or meta[N_NODES] + 2 > node_int.shape[0]:
+    if key < 0 or tree.meta[N_NODES] + 2 > tree.node_int.shape[0]:
         return False
-    n_dims = node_float.shape[1] // 2
+    n_dims = tree.node_float.shape[1] // 2
     table = np.empty((n_dims * N_SPLIT, N_CANDIDATE_COLUMNS))
-    rows = tree_split_candidates(
-        node_int, node_float, leaf_stats, sample_int, sample_float, meta, params, leaf, action, key, table
-    )
+    rows = tree_split_candidates(tree, leaf, action, key, table)
     best = _best_candidate(table, rows)
     if best < 0:
         return False
     _split(
-        node_int, node_float, leaf_stats, sample_int, sample_float, meta, leaf, int(table[best, C_DIM]), table[best, C_VALUE]
+        tree.node_int,
+        tree.node_float,
+        tree.leaf_stats,
+        tree.sample_int,
+        tree.sample_float,
+        tree.meta,
+        leaf,
+        int(table[best, C_DIM]),
+        table[best, C_VALUE],
     )
     return True
 
 
 @nb.njit(cache=True, error_model="numpy")
-def tree_insert(
-    node_int: np.ndarray,
-    node_float: np.ndarray,
-    leaf_stats: np.ndarray,
-    sample_int: np.ndarray,
-    sample_float: np.ndarray,
-    meta: np.ndarray,
-    params: np.ndarray,
-    state: np.ndarray,
-    action: int,
-    next_state: np.ndarray,
-    reward: float,
-    terminal: bool,
-) -> bool:
+def tree_insert(tree: Any, state: np.ndarray, action: int, next_state: np.ndarray, reward: float, terminal: bool) -> bool:
     """Update-TreeModel(i_t, a, i_{t+1}, r) of Algorithm 2 step 7: store the sample, then try to split its leaf.
 
-    Returns whether a split happened. A compiled loop that inserts on every step calls the three steps itself
-    (:func:`tree_add_sample`, :func:`tree_split_key`, :func:`tree_try_split`): through this function each insert
-    costs ~75-110 ns more (``benchmarks/bench_kernels.py``: 228-250 against 141-155 ns a call), because numba counts the
-    references of the seven arrays around the call to ``tree_try_split`` on every call, split or not.
+    Returns whether a split happened.
     """
-    leaf = tree_add_sample(
-        node_int, node_float, leaf_stats, sample_int, sample_float, meta, params, state, action, next_state, reward, terminal
-    )
+    leaf = tree_add_sample(tree, state, action, next_state, reward, terminal)
     # the split search runs only when conditions 1 and (2 or 3) hold
-    if tree_split_key(leaf_stats, params, leaf, action) < 0:
+    if tree_split_key(tree.leaf_stats, tree.params, leaf, action) < 0:
         return False
-    return tree_try_split(node_int, node_float, leaf_stats, sample_int, sample_float, meta, params, leaf, action)
+    return tree_try_split(tree, leaf, action)

@@ -21,6 +21,7 @@ from sb3_ertsq.core.validation import check_choice, check_int, check_real, check
 from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.models.tree.invariants import CHECK_MESSAGES, tree_check
 from sb3_ertsq.models.tree.kernels import (
+    TreeArrays,
     tree_insert,
     tree_lookup,
     tree_predict,
@@ -114,6 +115,7 @@ class TreeModel(ModelComponent):
     """
 
     ARRAY_NAMES = ARRAY_NAMES
+    struct_class = TreeArrays
     description = "tree"
 
     def __init__(
@@ -213,17 +215,11 @@ class TreeModel(ModelComponent):
         root = self.node_float[0, BOX_LOW:]
         if not np.array_equal(root, np.concatenate([self.low, self.high])):
             raise ValueError(f"tree arrays: the root's box {root.tolist()} differs from low/high of the configuration")
-        code, index = tree_check(
-            self.node_int, self.node_float, self.leaf_stats, self.sample_int, self.sample_float, self.meta
-        )
+        code, index = tree_check(self.struct())
         if code != 0:
             raise ValueError("tree arrays: " + CHECK_MESSAGES[code].format(i=index))
 
     # -- the operations ---------------------------------------------------------------------------------------
-
-    def _tree(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The seven arrays in the kernels' argument order (``*tree``)."""
-        return self.node_int, self.node_float, self.leaf_stats, self.sample_int, self.sample_float, self.meta, self.params
 
     def _state(self, name: str, state: Any) -> np.ndarray:
         return check_vector(name, state, self.n_dims)
@@ -242,18 +238,16 @@ class TreeModel(ModelComponent):
         s, s_next, a = self._state("state", state), self._state("next_state", next_state), self._action(action)
         if not np.isfinite(reward):
             raise ValueError(f"reward must be finite, got {reward!r}")
-        return bool(tree_insert(*self._tree(), s, a, s_next, float(reward), bool(terminal)))
+        return bool(tree_insert(self.struct(), s, a, s_next, float(reward), bool(terminal)))
 
     def lookup(self, state: Any) -> int:
         """The id of the leaf whose box holds ``state``."""
-        return int(tree_lookup(self.node_int, self.node_float, self._state("state", state)))
+        return int(tree_lookup(self.struct(), self._state("state", state)))
 
     def predict(self, state: Any, action: int) -> tuple[bool, np.ndarray, float, bool]:
         """(known, μ (d,) in the state's units, r̄, terminal) for (state, action); known=False: no sample there."""
         mu = np.zeros(self.n_dims)
-        known, reward, terminal = tree_predict(
-            self.node_int, self.node_float, self.leaf_stats, self.params, self._state("state", state), self._action(action), mu
-        )
+        known, reward, terminal = tree_predict(self.struct(), self._state("state", state), self._action(action), mu)
         return bool(known), mu, float(reward), bool(terminal)
 
     def split_candidates(self, leaf: int, action: int) -> list[dict[str, float]]:
@@ -269,7 +263,7 @@ class TreeModel(ModelComponent):
         if key < 0:
             return []
         table = np.empty((self.n_dims * N_SPLIT, N_CANDIDATE_COLUMNS))
-        rows = tree_split_candidates(*self._tree(), leaf, action, key, table)
+        rows = tree_split_candidates(self.struct(), leaf, action, key, table)
         return [
             {
                 "dim": int(row[C_DIM]),

@@ -31,9 +31,10 @@ class SharedMemoryError(OSError):
 
 @dataclass(frozen=True)
 class BlockLayout:
-    """Where each array lies in the block: ``(name, dtype string, shape, byte offset)``, and the block's size."""
+    """Where each array lies in the block: ``(name, dtype, shape, byte offset)``, and the block's size (the dtypes
+    themselves, so that a structured record keeps its fields)."""
 
-    entries: tuple[tuple[str, str, tuple[int, ...], int], ...]
+    entries: tuple[tuple[str, np.dtype, tuple[int, ...], int], ...]
     size: int
 
     @classmethod
@@ -41,7 +42,7 @@ class BlockLayout:
         entries, offset = [], 0
         for name, (dtype, shape) in specs.items():
             dtype = np.dtype(dtype)
-            entries.append((name, dtype.str, tuple(int(n) for n in shape), offset))
+            entries.append((name, dtype, tuple(int(n) for n in shape), offset))
             nbytes = dtype.itemsize * int(np.prod(shape, dtype=np.int64))
             offset += -(-max(nbytes, 1) // ALIGNMENT) * ALIGNMENT
         return cls(tuple(entries), max(offset, ALIGNMENT))

@@ -1,0 +1,66 @@
+"""The representation seam: how an observation becomes the rows of the algorithms' tables.
+
+A representation maps a point of the state space to the rows that hold its values: one row of the Q-table (and of
+every table indexed like it: ΔQ, the Dyna model, the planning counts, ...) for a partition such as the uniform grid
+of discrete(·), or several rows with weights for an overlapping code (k tilings of tile coding: Q(s, a) is then
+the weighted sum over the active rows). Python code uses :class:`Representation`; compiled code takes its
+:meth:`~Representation.kernel` (a StructRef) and calls the two functions below, which each representation
+implements for its own StructRef type with ``numba.extending.overload`` (as
+:mod:`sb3_ertsq.representation.uniform_grid` does), so a kernel never names a concrete representation:
+
+- :func:`row_of` ``(representation, point) -> row``: the one row of ``point``, for representations with one active
+  row per point (``n_active == 1``);
+- :func:`active_rows` ``(representation, point, rows, weights) -> count``: the active rows of ``point`` and their
+  weights, written into ``rows`` and ``weights`` (each of length ``n_active``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+
+def row_of(representation: Any, point: np.ndarray) -> int:
+    """The table row holding ``point`` under ``representation`` (compiled code; one active row per point)."""
+    raise NotImplementedError("row_of runs in compiled code only; from Python use Representation.rows")
+
+
+def active_rows(representation: Any, point: np.ndarray, rows: np.ndarray, weights: np.ndarray) -> int:
+    """The rows active for ``point`` and their weights, written into ``rows`` and ``weights``; returns how many
+    (compiled code)."""
+    raise NotImplementedError("active_rows runs in compiled code only; from Python use Representation.rows")
+
+
+class Representation(ABC):
+    """Observations -> table rows: what every table of an algorithm is indexed by (module docstring)."""
+
+    @property
+    @abstractmethod
+    def n_rows(self) -> int:
+        """The rows of every table indexed by this representation (the Q-table has ``n_rows`` x actions entries)."""
+
+    @property
+    @abstractmethod
+    def n_dims(self) -> int:
+        """The dimensions of the points it maps."""
+
+    @property
+    def n_active(self) -> int:
+        """How many rows one point activates (1 for a partition of the space)."""
+        return 1
+
+    @abstractmethod
+    def kernel(self) -> Any:
+        """The StructRef compiled code takes this representation as (for :func:`row_of` and :func:`active_rows`)."""
+
+    @abstractmethod
+    def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The active rows of each point of ``points`` (n, d) and their weights: int64 and float64 arrays (n, n_active)."""
+
+    def row(self, points: np.ndarray) -> np.ndarray:
+        """The one row of each point of ``points`` (n, d), for a representation with one active row per point."""
+        if self.n_active != 1:
+            raise ValueError(f"{self!r} activates {self.n_active} rows per point; use rows() for their rows and weights")
+        return self.rows(points)[0][:, 0]
