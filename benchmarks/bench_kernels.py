@@ -31,15 +31,10 @@ from sb3_ertsq.experiment import ALGORITHMS, paper_hyperparams
 from sb3_ertsq.experiment.provenance import git_commit, machine
 from sb3_ertsq.experiment.report import update_section
 from sb3_ertsq.models.state_memory import StateMemory, state_memory_record
-from sb3_ertsq.models.tree.kernels import (
-    tree_add_sample,
-    tree_insert,
-    tree_lookup,
-    tree_predict_leaf,
-    tree_split_key,
-    tree_try_split,
-)
+from sb3_ertsq.models.tree.kernels import tree_lookup, tree_predict_leaf
 from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.models.tree.samples import tree_add_sample
+from sb3_ertsq.models.tree.split import tree_insert, tree_split_key, tree_try_split
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
 from sb3_ertsq.vec_env.native import MountainCarVecEnv
 

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-# The package is imported as installed (`pip install -e .`): its envs live outside the package folder.
+# The package is imported as installed (`pip install -e .`), the same layout as the checkout.
 sys.path.insert(0, str(ROOT / "docs" / "_ext"))
 
 from sb3_ertsq.version import __version__  # noqa: E402
@@ -43,14 +43,15 @@ nitpicky = True
 nitpick_ignore_regex = [
     # Python's, numpy's, gymnasium's, torch's and SB3's own names: their inventories need a network.
     (r"py:.*", r"(numpy|np|gym|gymnasium|spaces|th|torch|stable_baselines3|optuna|numba|nb|structref)(\..*)?"),
-    (r"py:.*", r"(pathlib|io|collections|typing|multiprocessing|argparse|dataclasses)\..*"),
+    (r"py:.*", r"(pathlib|io|collections|typing|multiprocessing|argparse|dataclasses|abc)\..*"),
     (r"py:.*", r"(Path|Module|BaseCallback|CallbackList|BaseAlgorithm|BasePolicy|VecEnv|GymEnv|Schedule|MaybeCallback)"),
     # our type aliases, and typing variables of the `Self` pattern
-    (r"py:.*", r"(BaseContext|Bounds|VectorEnv|(sb3_ertsq\.common\.\w+\.)?Self\w+)"),
-    # internal bases that show-inheritance names (the kernels' plumbing, not API)
+    (r"py:.*", r"(Bounds|VectorEnv|(sb3_ertsq\.[\w.]+\.)?Self\w+)"),
+    # internal bases and handles that show-inheritance and signatures name (the kernels' plumbing, not API)
     (
         r"py:class",
-        r"sb3_ertsq\.common\.(transitions\.TransitionSource|component\.ModelComponent|gym_vec_env\._GymTransitions)",
+        r"sb3_ertsq\.(vec_env\.transitions\.TransitionSource|models\.component\.ModelComponent"
+        r"|vec_env\.gym_vec_env\._GymTransitions|planning\.process\.planner\.PlannerProcess)",
     ),
     # gymnasium's Env attributes named in the docstrings envs inherit
     (r"py:attr", r"(observation_space|action_space|np_random_seed|np_random|render_mode|metadata|spec)"),

@@ -85,7 +85,7 @@ MUTANTS = (
     Mutant(
         "q-learning-no-update",
         "sb3_ertsq/q_learning/q_learning.py",
-        "    real_updates(a, learning_rate, gamma)",
+        "    real_updates(a, h)",
         "    pass",
         "QLearning makes no eq. 3 update",
     ),
@@ -113,7 +113,7 @@ MUTANTS = (
     ),
     Mutant(
         "replay-newest-only",
-        "sb3_ertsq/models/experience_table.py",
+        "sb3_ertsq/er_q_learning/er_q_learning.py",
         "        slot = randint(rng, size)",
         "        slot = size - 1",
         "replay draws the newest experience every time",
@@ -136,14 +136,14 @@ MUTANTS = (
     # the tree model
     Mutant(
         "split-condition-2-flipped",
-        "sb3_ertsq/models/tree/kernels.py",
+        "sb3_ertsq/models/tree/split.py",
         "        if var > best_var:",
         "        if var < best_var:",
         "condition 2 picks a variance below σ²_sth",
     ),
     Mutant(
         "aom-one-group",
-        "sb3_ertsq/models/tree/kernels.py",
+        "sb3_ertsq/models/tree/split.py",
         "out[0] = (sums[0] / counts[0] + sums[1] / counts[1]) / 2.0",
         "out[0] = sums[0] / counts[0]",
         "eq. 7 averages one group's mean only",
@@ -157,7 +157,7 @@ MUTANTS = (
     ),
     Mutant(
         "eviction-adds",
-        "sb3_ertsq/models/tree/kernels.py",
+        "sb3_ertsq/models/tree/samples.py",
         "leaf_stats[leaf, action, SUM_DELTA + d] += sign * delta",
         "leaf_stats[leaf, action, SUM_DELTA + d] += delta",
         "an evicted sample's Δi is added to the sums instead of subtracted",
@@ -174,28 +174,29 @@ MUTANTS = (
     Mutant(
         "tree-no-model",
         "sb3_ertsq/planning/tree_planning.py",
-        "    leaf = tree_add_sample(*tree, state, action, next_state, reward, terminated)",
-        "    leaf = descend(a.tree_node_int, a.tree_node_float, 0, state)",
+        "    tree_insert(a.tree, state, action, next_state, reward, terminated)",
+        "    pass",
         "the tree model learns nothing",
     ),
     Mutant(
         "tree-no-q-update",
         "sb3_ertsq/planning/tree_planning.py",
-        "    delta = q_update(a.q, s, action, reward, s_next, terminal, learning_rate, gamma)",
+        "    delta = q_update(a.q, s, action, reward, s_next, terminal, h.learning_rate, h.gamma)",
         "    delta = 0.0",
         "a planning step makes no Q update",
     ),
     Mutant(
         "eq17-no-move",
-        "sb3_ertsq/planning/tree_planning.py",
-        "        a.next_point[d] = min(max(point[d] + a.mu[d], a.grid_low[d]), a.grid_high[d])",
-        "        a.next_point[d] = point[d]",
+        "sb3_ertsq/models/tree/kernels.py",
+        "            next_out[d] = min(max(state[d] + mu_out[d], node_float[0, BOX_LOW + d]), "
+        "node_float[0, box_high_col(n_dims) + d])",
+        "            next_out[d] = state[d]",
         "eq. 17 predicts i_{t+1} = i_t",
     ),
     Mutant(
         "no-planning-counts",
         "sb3_ertsq/planning/tree_planning.py",
-        "    tree_count_planning(a.tree_node_int, leaf, action)",
+        "    tree_count_planning(a.tree, leaf, action)",
         "    pass",
         "C_Node(i) and C_Node(i,a) of eq. 13 never counted",
     ),
@@ -224,7 +225,7 @@ MUTANTS = (
     # the extensions beyond the paper (docs/paper-notes.md)
     Mutant(
         "terminal-condition-never",
-        "sb3_ertsq/models/tree/kernels.py",
+        "sb3_ertsq/models/tree/split.py",
         "    if p * (1.0 - p) > params[sigma2_tth_col(n_dims)]:",
         "    if p > 2.0 and p * (1.0 - p) > params[sigma2_tth_col(n_dims)]:",
         "condition 4 (the terminal flag's variance) never holds",
@@ -238,7 +239,7 @@ MUTANTS = (
     ),
     Mutant(
         "range-units-are-cells",
-        "sb3_ertsq/planning/tree_planning.py",
+        "sb3_ertsq/planning/tree_algorithm.py",
         '        delta_scale = grid.high - grid.low if self.state_variance_units == "range" else grid.cell_width',
         "        delta_scale = grid.cell_width",
         "state_variance_units='range' measures Δi in grid cells",
@@ -254,21 +255,21 @@ MUTANTS = (
     Mutant(
         "accumulated-delta-q-never-reset",
         "sb3_ertsq/planning/tree_planning.py",
-        "    a.delta_q[s, action] = 0.0 if rule & PLAN_ACCUMULATED else abs(delta)",
+        "    a.delta_q[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)",
         "    a.delta_q[s, action] = abs(delta)",
         "delta_q='accumulated' is not reset when the pair is planned",
     ),
     Mutant(
         "predicted-delta-q-ignored",
         "sb3_ertsq/planning/tree_planning.py",
-        "        delta_q = predicted_delta_q(a, row, leaf, s, gamma) if rule & PLAN_PREDICTED else a.delta_q[s]",
-        "        delta_q = a.delta_q[s]",
+        "    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else a.delta_q[s]",
+        "    delta_q = a.delta_q[s]",
         "delta_q='predicted' reads the stored ΔQ",
     ),
     Mutant(
         "predicted-delta-q-no-gamma",
         "sb3_ertsq/planning/tree_planning.py",
-        "        out[action] = abs(q_target(a.q, reward, s_next, terminal, gamma) - a.q[s, action]) if known else 0.0",
+        "        out[action] = abs(q_target(a.q, reward, s_next, terminal, h.gamma) - a.q[s, action]) if known else 0.0",
         "        out[action] = abs(reward - a.q[s, action]) if known else 0.0",
         "delta_q='predicted' leaves out γ max Q(s')",
     ),
@@ -290,7 +291,7 @@ MUTANTS = (
     Mutant(
         "sweep-never",
         "sb3_ertsq/prioritized_erts_q/sweeping.py",
-        "        if a.queue_meta[SIZE] > 0:",
+        "        if a.queue.meta[SIZE] > 0:",
         "        if False:",
         "PrioritizedERTSQ never plans from its queue (always eq. 13)",
     ),
@@ -315,6 +316,50 @@ MUTANTS = (
         "        if priorities[parent] <= priorities[i]:",
         "the priority queue sifts the wrong way (not a max-heap)",
     ),
+    # the planner process (sb3_ertsq/planning/process/kernels.py; docs/planner.md)
+    Mutant(
+        "planner-loses-next-state",
+        "sb3_ertsq/planning/process/kernels.py",
+        "            a.ring_next_state[slot, d] = a.next_state[k, d]",
+        "            a.ring_next_state[slot, d] = a.state[k, d]",
+        "the learner hands the planner i_t as i_{t+1}: the planner's tree learns Δi = 0",
+    ),
+    Mutant(
+        "planner-delta-q-accumulates",
+        "sb3_ertsq/planning/process/kernels.py",
+        "    real_updates_tracking(a, h, h.delta_q == DELTA_Q_ACCUMULATED)",
+        "    real_updates_tracking(a, h, True)",
+        "with a planner process, ΔQ of the real updates always accumulates (whatever delta_q says)",
+    ),
+    Mutant(
+        "planner-window-ignored",
+        "sb3_ertsq/planning/process/kernels.py",
+        "    if inserted + n - consumed > capacity or h.planning_steps * (inserted + n - h.planner_window) > planned:",
+        "    if inserted + n - consumed > capacity:",
+        "async: the rate limiter lets acting run ahead of planning as far as the ring allows",
+    ),
+    # the representation seam (sb3_ertsq/representation/)
+    Mutant(
+        "row-of-always-zero",
+        "sb3_ertsq/representation/uniform_grid.py",
+        "        return cell_of(point, representation.low, representation.high, representation.bins)",
+        "        return 0",
+        "the grid's compiled row_of puts every simulated state in cell 0",
+    ),
+    Mutant(
+        "active-row-weight",
+        "sb3_ertsq/representation/uniform_grid.py",
+        "        weights[0] = 1.0",
+        "        weights[0] = 0.5",
+        "the grid's active row weighs 1/2",
+    ),
+    Mutant(
+        "top-edge-to-first-cell",
+        "sb3_ertsq/representation/uniform_grid.py",
+        "            k = bins[d] - 1",
+        "            k = 0",
+        "points on or above a grid's upper bound go to the first cell instead of the last",
+    ),
 )
 
 
@@ -328,11 +373,8 @@ def apply(mutant: Mutant, package_root: Path) -> None:
 
 
 def copy_repository(target: Path) -> Path:
-    """The package laid out for import from ``target`` (``sb3_ertsq/`` with ``envs/`` inside) and the hyperparameters."""
-    ignore = shutil.ignore_patterns("__pycache__")
-    shutil.copytree(ROOT / "sb3_ertsq", target / "sb3_ertsq", ignore=ignore)
-    shutil.copytree(ROOT / "envs", target / "sb3_ertsq" / "envs", ignore=ignore)
-    shutil.copytree(ROOT / "scripts", target / "scripts", ignore=ignore)
+    """The package as the checkout lays it out (the installed wheel's layout too), importable from ``target``."""
+    shutil.copytree(ROOT / "sb3_ertsq", target / "sb3_ertsq", ignore=shutil.ignore_patterns("__pycache__"))
     return target
 
 

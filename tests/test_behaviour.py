@@ -22,9 +22,9 @@ from sb3_ertsq import ERTSQ, DynaQ, ERQLearning, QLearning, TreeDynaQ
 from sb3_ertsq.experiment import PAPER_PROTOCOL, paper_hyperparams
 from sb3_ertsq.experiment.protocol import episodes_to_threshold, run_round
 from sb3_ertsq.models.state_memory import StateMemory
-from sb3_ertsq.models.tree.kernels import tree_split_key
 from sb3_ertsq.models.tree.layout import LEFT, PARENT, PLAN_COUNT, PLAN_COUNT_A, RIGHT, RING_POS, S_ACTION, S_LEAF
 from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.models.tree.split import tree_split_key
 from sb3_ertsq.planning.tree_planning import simulated_update
 
 MOUNTAIN_CAR, MAZE = "MountainCarEnv-v0", "MazeEnv-v0"

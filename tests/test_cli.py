@@ -15,9 +15,10 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import sb3_ertsq
 from sb3_ertsq import DynaQ, QLearning
-from sb3_ertsq.cli import CLIError, TrainArgs, main, save_base, train
+from sb3_ertsq.cli import main
 from sb3_ertsq.experiment import ALGORITHMS, ExperimentError, default_hyperparams_file, load_hyperparams, parse_overrides
 from sb3_ertsq.experiment.hyperparams import resolve_hyperparams
+from sb3_ertsq.experiment.train import CLIError, TrainArgs, save_base, train
 from sb3_ertsq.vec_env.native import NATIVE_VEC_ENVS
 
 REPO = Path(__file__).resolve().parents[1]

@@ -494,7 +494,7 @@ SUBPROC_CHILD = textwrap.dedent(
         dying = SubprocVecEnv([lambda: Monitor(Breaks()) for _ in range(2)])
         try:
             sb3_ertsq.QLearning(dying, bins=4).learn(1000)
-        except sb3_ertsq.vec_env.env_util.VecEnvWorkerError as error:
+        except sb3_ertsq.vec_env.VecEnvWorkerError as error:
             print("worker error:", error, flush=True)
         start = time.perf_counter()
         dying.close()

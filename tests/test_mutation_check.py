@@ -33,10 +33,15 @@ def test_every_mutant_applies_to_the_sources(mutant, tmp_path: Path) -> None:
     compile(source.replace(mutant.original, mutant.mutated), mutant.path, "exec")
 
 
-def test_at_least_fifteen_mutants_across_the_methods() -> None:
-    """The list covers every method's file and the shared pieces (eq. 3, eq. 13, the tree, I_R)."""
+def test_the_mutants_cover_every_method_and_shared_piece() -> None:
+    """The list covers every method's file and the shared pieces (eq. 3, eq. 13, the tree, I_R, the planner process,
+    the representation)."""
     files = {m.path for m in MUTANTS}
     assert len(MUTANTS) >= 15 and len({m.key for m in MUTANTS}) == len(MUTANTS)
-    for needed in ("kernels.py", "experience_table.py", "dyna_model.py", "tree_kernels.py", "state_memory.py",
-                   "tree_planning.py", "action_selection.py", "q_learning.py"):  # fmt: skip
+    for needed in (
+        "common/kernels.py", "models/experience_table.py", "er_q_learning/er_q_learning.py", "models/dyna_model.py",
+        "models/tree/kernels.py", "models/state_memory.py", "planning/tree_planning.py", "planning/action_selection.py",
+        "q_learning/q_learning.py", "planning/process/kernels.py", "representation/uniform_grid.py",
+        "prioritized_erts_q/sweeping.py",
+    ):  # fmt: skip
         assert any(path.endswith(needed) for path in files), needed

@@ -11,15 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.models.tree.kernels import (
-    tree_add_sample,
-    tree_count_planning,
-    tree_insert,
-    tree_lookup,
-    tree_predict,
-    tree_split_key,
-    tree_try_split,
-)
+from sb3_ertsq.models.tree.kernels import tree_count_planning, tree_lookup, tree_predict
 from sb3_ertsq.models.tree.layout import (
     BOX_LOW,
     LEFT,
@@ -32,6 +24,8 @@ from sb3_ertsq.models.tree.layout import (
     SPLIT_VALUE,
 )
 from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.models.tree.samples import tree_add_sample
+from sb3_ertsq.models.tree.split import tree_insert, tree_split_key, tree_try_split
 
 # ---------------------------------------------------------------------------------------------------------------
 # Random insert sequences

@@ -1,7 +1,7 @@
 """Pictures of the tree model's partition, drawn headless with matplotlib's Agg backend, and their TensorBoard callback.
 
 :func:`render_partition` draws the tree model's partition of a 2-D state space (``TreeModel.partition_2d()``);
-:class:`PartitionRenderer` draws many such pictures reusing one figure, as :class:`TreePartitionImageCallback` does.
+``PartitionRenderer`` draws many such pictures reusing one figure, as :class:`TreePartitionImageCallback` does.
 """
 
 from __future__ import annotations

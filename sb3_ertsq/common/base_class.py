@@ -10,7 +10,6 @@ unpickle (:mod:`sb3_ertsq.common.save_util`). A subclass adds its model componen
 from __future__ import annotations
 
 import io
-import os
 import pathlib
 import sys
 import time
@@ -36,6 +35,7 @@ from sb3_ertsq.common.kernels import (
     STAT_REAL_TD,
     STAT_REAL_UPDATES,
     epsilon_greedy,
+    step_fault_message,
 )
 from sb3_ertsq.common.model_file import DamagedModelFileError, ModelFile, from_json, read_model_file, write_model_file
 from sb3_ertsq.common.policies import ArrayBank, TabularPolicy
@@ -46,13 +46,13 @@ from sb3_ertsq.common.schedules import (
     exploration_schedule,
     schedule_value,
 )
-from sb3_ertsq.core.faults import DESCRIPTIONS, NON_FINITE_PLANNING_UPDATE, NON_FINITE_UPDATE, NonFiniteValueError
+from sb3_ertsq.core.faults import NonFiniteValueError
 from sb3_ertsq.core.files import atomic_write
 from sb3_ertsq.core.interrupts import DeferredInterrupt
 from sb3_ertsq.core.records import fill_record, new_record
-from sb3_ertsq.core.rng import RNG_STATE_SIZE, seed_state
+from sb3_ertsq.core.rng import seed_state
 from sb3_ertsq.core.structs import bind_kernel, make_struct
-from sb3_ertsq.core.validation import check_int, check_real, check_seed
+from sb3_ertsq.core.validation import check_int, check_memory, check_real, check_seed
 from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
 from sb3_ertsq.representation.uniform_grid import Bounds, UniformGrid
@@ -62,14 +62,6 @@ from sb3_ertsq.vec_env.util import describe_env, max_episode_steps
 
 SelfTabularAlgorithm = TypeVar("SelfTabularAlgorithm", bound="TabularAlgorithm")
 ComponentT = TypeVar("ComponentT", bound=ModelComponent)
-
-
-def physical_memory() -> int | None:
-    """This machine's physical memory in bytes (None where it cannot be read)."""
-    try:
-        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
-    except (AttributeError, ValueError, OSError):
-        return None
 
 
 # learn() without total_timesteps: this many episodes at the env's time limit, or this many steps without one
@@ -264,13 +256,7 @@ class TabularAlgorithm(BaseAlgorithm):
         for prefix, (kind, config) in specs.items():
             needs[labels.get(prefix, f"the {kind.description}")] = kind.array_bytes(**config)
         needs.update(self._other_array_bytes())
-        total, available = sum(needs.values()), physical_memory()
-        if available is not None and total > available:
-            parts = "; ".join(f"{what}: {size / 1e9:.3g} GB" for what, size in sorted(needs.items(), key=lambda kv: -kv[1]))
-            raise ValueError(
-                f"{type(self).__name__} needs {total / 1e9:.3g} GB for its arrays but this machine has "
-                f"{available / 1e9:.3g} GB: {parts}"
-            )
+        check_memory(type(self).__name__, needs)
 
     def _component(self, prefix: str, kind: type[ComponentT]) -> ComponentT:
         component = self._components[prefix]
@@ -555,23 +541,9 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _raise_fault(self, fault: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
         """The error of a step the kernel refused: which env copy, when, and what (sb3_ertsq.core.faults)."""
-        rewards = source.rewards
-        if fault == NON_FINITE_UPDATE:
-            q = self.policy.q_table
-            bootstrap = np.where(source.terminated, 0.0, self.gamma * q[source.next_cell].max(axis=1))
-            taken = q[cell, actions]
-            with np.errstate(over="ignore", invalid="ignore"):
-                bad = ~np.isfinite(taken + self.beta * (rewards + bootstrap - taken))
-        else:
-            states = np.concatenate([source.next_state, source.reset_state], axis=1)
-            bad = ~np.isfinite(rewards) | ~np.all(np.isfinite(states), axis=1)
-        copies = np.flatnonzero(bad)
-        where = f"env copy {int(copies[0])}" if copies.size else f"one of the {source.n_envs} env copies"
-        values = f"reward {rewards.tolist()}, observation {source.next_state.tolist()}"
-        unchanged = "" if fault == NON_FINITE_PLANNING_UPDATE else "; the step was not learnt and the model is unchanged by it"
-        raise NonFiniteValueError(
-            f"{describe_env(self.env)}, {where}, at timestep {self.num_timesteps}: {DESCRIPTIONS[fault]} ({values}){unchanged}"
-        )
+        q, timestep = self.policy.q_table, self.num_timesteps
+        what = step_fault_message(fault, source, q, cell, actions, self.beta, self.gamma, timestep)
+        raise NonFiniteValueError(f"{describe_env(self.env)}, {what}")
 
     def _on_episodes_end(self, source: TransitionSource, n_done: int, log_interval: int | None) -> None:
         self._update_info_buffer(source.infos, source.dones)
@@ -723,14 +695,7 @@ class TabularAlgorithm(BaseAlgorithm):
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: th.device | str = "auto") -> None:
         """Load arrays from a model file or a ``get_parameters()`` dict; all are checked before any is copied in."""
         if isinstance(load_path_or_dict, dict):
-            arrays = {
-                group: {
-                    name.removeprefix("arrays.") if group == "policy" else name: value.detach().cpu().numpy()
-                    for name, value in state.items()
-                }
-                for group, state in load_path_or_dict.items()
-            }
-            origin = "the given parameters"
+            arrays, origin = save_util.parameter_arrays(load_path_or_dict), "the given parameters"
         else:
             raw, origin = save_util.read_source(load_path_or_dict)
             arrays = read_model_file(raw, origin).arrays
@@ -749,34 +714,8 @@ class TabularAlgorithm(BaseAlgorithm):
     def _array_problems(self, arrays: dict[str, dict[str, np.ndarray]]) -> list[str]:
         """Why ``arrays`` (by group and name) cannot become this model's arrays; empty when they can."""
         expected = {"policy": {"q_table": self.policy.q_table}, "learner_state": self.learner_state.views()}
-        problems = []
-        for group, named in expected.items():
-            given = arrays.get(group, {})
-            missing, unexpected = sorted(set(named) - set(given)), sorted(set(given) - set(named))
-            if missing or unexpected:
-                problems.append(f"{group}: missing arrays {missing}, unexpected {unexpected}")
-                continue
-            for name, live in named.items():
-                array = given[name]
-                if array.shape != live.shape or array.dtype != live.dtype:
-                    found, needed = f"{array.dtype}{list(array.shape)}", f"{live.dtype}{list(live.shape)}"
-                    problems.append(f"{group}/{name} is {found}, the model needs {needed}")
-        if problems:
-            return problems
-        q = arrays["policy"]["q_table"]
-        if not np.all(np.isfinite(q)):
-            problems.append("the Q-table holds non-finite values")
-        rng = arrays["learner_state"]["rng_state"]
-        if rng.shape != (RNG_STATE_SIZE,) or not np.any(rng):
-            problems.append("the PRNG state is invalid")
-        for prefix, component in self._components.items():
-            own = {name: np.ascontiguousarray(arrays["learner_state"][f"{prefix}_{name}"]) for name in component.ARRAY_NAMES}
-            try:
-                type(component).from_arrays(own, copy=True, validate=True, **component.config)
-            except (TypeError, ValueError) as error:
-                problems.append(f"the {component.description} is inconsistent: {error}")
-        problems.extend(self._learner_state_problems(arrays["learner_state"]))
-        return problems
+        problems = save_util.array_problems(expected, arrays, self._components)
+        return problems or self._learner_state_problems(arrays["learner_state"])
 
     def _upgrade_arrays(self, arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, np.ndarray]]:
         """Arrays of a file written before a layout change, in today's layout (none here; the tree methods have one)."""

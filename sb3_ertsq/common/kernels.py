@@ -16,7 +16,14 @@ import numba as nb
 import numpy as np
 from numba.experimental import structref
 
-from sb3_ertsq.core.faults import NON_FINITE_OBSERVATION, NON_FINITE_REWARD, NON_FINITE_UPDATE, OK
+from sb3_ertsq.core.faults import (
+    DESCRIPTIONS,
+    NON_FINITE_OBSERVATION,
+    NON_FINITE_PLANNING_UPDATE,
+    NON_FINITE_REWARD,
+    NON_FINITE_UPDATE,
+    OK,
+)
 from sb3_ertsq.core.rng import randint, uniform
 from sb3_ertsq.core.structs import define_struct
 
@@ -120,6 +127,34 @@ def step_fault(a: Any, h: Any) -> int:
         if not math.isfinite(a.q[s, action] + h.learning_rate * (target - a.q[s, action])):
             return NON_FINITE_UPDATE
     return OK
+
+
+def step_fault_message(
+    fault: int,
+    source: Any,
+    q: np.ndarray,
+    cell: np.ndarray,
+    actions: np.ndarray,
+    learning_rate: float,
+    gamma: float,
+    timestep: int,
+) -> str:
+    """What :func:`step_fault` (or a planning update) refused at ``timestep``, for the error: which env copy and what
+    it gave (``source``: the step's TransitionSource)."""
+    rewards = source.rewards
+    if fault == NON_FINITE_UPDATE:
+        bootstrap = np.where(source.terminated, 0.0, gamma * q[source.next_cell].max(axis=1))
+        taken = q[cell, actions]
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = ~np.isfinite(taken + learning_rate * (rewards + bootstrap - taken))
+    else:
+        states = np.concatenate([source.next_state, source.reset_state], axis=1)
+        bad = ~np.isfinite(rewards) | ~np.all(np.isfinite(states), axis=1)
+    copies = np.flatnonzero(bad)
+    where = f"env copy {int(copies[0])}" if copies.size else f"one of the {source.n_envs} env copies"
+    values = f"reward {rewards.tolist()}, observation {source.next_state.tolist()}"
+    unchanged = "" if fault == NON_FINITE_PLANNING_UPDATE else "; the step was not learnt and the model is unchanged by it"
+    return f"{where}, at timestep {timestep}: {DESCRIPTIONS[fault]} ({values}){unchanged}"
 
 
 @nb.njit(cache=True, error_model="numpy")

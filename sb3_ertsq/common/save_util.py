@@ -27,6 +27,7 @@ from sb3_ertsq.common.model_file import (
     space_to_json,
 )
 from sb3_ertsq.common.schedules import schedule_from_json, schedule_to_json
+from sb3_ertsq.core.rng import RNG_STATE_SIZE
 from sb3_ertsq.representation.discretize import discretized_space
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 
@@ -168,3 +169,49 @@ def restore_counters(model: BaseAlgorithm, file: ModelFile, origin: str) -> None
         raise DamagedModelFileError(f"{origin}: the episode statistics are not a list of records")
     model.ep_info_buffer = deque(episodes, maxlen=model._stats_window_size)
     model.ep_success_buffer = deque([] if file.legacy else data.get("successes", []), maxlen=model._stats_window_size)
+
+
+def parameter_arrays(parameters: dict[str, dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
+    """A ``get_parameters()`` dict (torch tensors by group, the policy's named ``arrays.<name>``) as a model file's
+    arrays by group and name."""
+    return {
+        group: {
+            name.removeprefix("arrays.") if group == "policy" else name: value.detach().cpu().numpy()
+            for name, value in state.items()
+        }
+        for group, state in parameters.items()
+    }
+
+
+def array_problems(
+    expected: dict[str, dict[str, np.ndarray]], given: dict[str, dict[str, np.ndarray]], components: dict[str, Any]
+) -> list[str]:
+    """Why the arrays ``given`` (by group and name) cannot replace the model's arrays ``expected``: a missing or
+    unexpected array, a shape or dtype the model does not have, a non-finite Q-table, an invalid PRNG state, or a model
+    component (by buffer prefix) whose arrays break its invariants. Empty when they can."""
+    problems = []
+    for group, named in expected.items():
+        arrays = given.get(group, {})
+        missing, unexpected = sorted(set(named) - set(arrays)), sorted(set(arrays) - set(named))
+        if missing or unexpected:
+            problems.append(f"{group}: missing arrays {missing}, unexpected {unexpected}")
+            continue
+        for name, live in named.items():
+            array = arrays[name]
+            if array.shape != live.shape or array.dtype != live.dtype:
+                found, needed = f"{array.dtype}{list(array.shape)}", f"{live.dtype}{list(live.shape)}"
+                problems.append(f"{group}/{name} is {found}, the model needs {needed}")
+    if problems:
+        return problems
+    if not np.all(np.isfinite(given["policy"]["q_table"])):
+        problems.append("the Q-table holds non-finite values")
+    rng = given["learner_state"]["rng_state"]
+    if rng.shape != (RNG_STATE_SIZE,) or not np.any(rng):
+        problems.append("the PRNG state is invalid")
+    for prefix, component in components.items():
+        own = {name: np.ascontiguousarray(given["learner_state"][f"{prefix}_{name}"]) for name in component.ARRAY_NAMES}
+        try:
+            type(component).from_arrays(own, copy=True, validate=True, **component.config)
+        except (TypeError, ValueError) as error:
+            problems.append(f"the {component.description} is inconsistent: {error}")
+    return problems

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import numpy as np
@@ -66,3 +67,22 @@ def check_seed(seed: Any) -> int | None:
 
 # The most planning (or replay) updates per real step: far above the paper's 5-15, below what would stall learn().
 MAX_PLANNING_STEPS = 100_000
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes (None where it cannot be read)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def check_memory(owner: str, needs: dict[str, int]) -> None:
+    """Refuse, before anything is allocated, arrays (``needs``: bytes by what they are) that would not fit in this
+    machine's memory; the ValueError names each part and its size."""
+    total, available = sum(needs.values()), physical_memory()
+    if available is not None and total > available:
+        parts = "; ".join(f"{what}: {size / 1e9:.3g} GB" for what, size in sorted(needs.items(), key=lambda kv: -kv[1]))
+        raise ValueError(
+            f"{owner} needs {total / 1e9:.3g} GB for its arrays but this machine has {available / 1e9:.3g} GB: {parts}"
+        )

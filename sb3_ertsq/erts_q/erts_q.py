@@ -71,7 +71,7 @@ class ERTSQ(TreeModelAlgorithm):
     :param state_memory: the most distinct states I_R keeps (a reservoir sample once full)
     :param max_leaves: the tree stops splitting at this many leaves
     :param planner: ``"inline"``, ``"lockstep"`` or ``"async"``: where the tree model, I_R and planning run
-        (:class:`~sb3_ertsq.planning.tree_planning.TreeModelAlgorithm`, docs/planner.md)
+        (:class:`~sb3_ertsq.planning.tree_algorithm.TreeModelAlgorithm`, docs/planner.md)
     :param planner_window: async: how many real steps planning may fall behind acting (>= n_envs)
     :param planner_timeout: seconds the learner waits for the planner process before raising PlannerTimeoutError
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10

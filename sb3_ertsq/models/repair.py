@@ -16,9 +16,9 @@ import numpy as np
 
 from sb3_ertsq.core.rng import seed_state
 from sb3_ertsq.models.state_memory import SIZE, StateMemory
-from sb3_ertsq.models.tree.kernels import tree_insert
 from sb3_ertsq.models.tree.layout import DELTA_SCALE, RING_POS, RING_SIZE, s_delta_col, s_reward_col, s_terminal_col
 from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.models.tree.split import tree_insert
 
 
 @nb.njit(cache=True, error_model="numpy")

@@ -34,13 +34,9 @@ from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.rng import randint
 from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.models.state_memory import N_SEEN, state_memory_draw, state_memory_record
-from sb3_ertsq.models.tree.kernels import (
-    tree_count_planning,
-    tree_descend,
-    tree_insert,
-    tree_predict_next,
-)
+from sb3_ertsq.models.tree.kernels import tree_count_planning, tree_descend, tree_predict_next
 from sb3_ertsq.models.tree.layout import PLAN_COUNT, PLAN_COUNT_A
+from sb3_ertsq.models.tree.split import tree_insert
 from sb3_ertsq.planning.action_selection import select_action
 from sb3_ertsq.representation.base import row_of
 

@@ -6,7 +6,7 @@ of discrete(·), or several rows with weights for an overlapping code (k tilings
 the weighted sum over the active rows). Python code uses :class:`Representation`; compiled code takes its
 :meth:`~Representation.kernel` (a StructRef) and calls the two functions below, which each representation
 implements for its own StructRef type with ``numba.extending.overload`` (as
-:mod:`sb3_ertsq.representation.uniform_grid` does), so a kernel never names a concrete representation:
+``sb3_ertsq.representation.uniform_grid`` does), so a kernel never names a concrete representation:
 
 - :func:`row_of` ``(representation, point) -> row``: the one row of ``point``, for representations with one active
   row per point (``n_active == 1``);

@@ -128,7 +128,7 @@ class UniformGrid(Representation):
         return self.n_cells
 
     def kernel(self) -> Any:
-        """The grid as compiled code takes it (:class:`UniformGridArrays`; made once)."""
+        """The grid as compiled code takes it (a ``UniformGridArrays`` StructRef; made once)."""
         if getattr(self, "_kernel", None) is None:
             self._kernel = make_struct(UniformGridArrays, {"low": self.low, "high": self.high, "bins": self.bins})
         return self._kernel

@@ -3,8 +3,8 @@
 - :func:`make_discretized_vec_env`: whatever env a user passes -> a VecEnv with discretized observations;
 - :class:`NativeVecEnv` (``MazeVecEnv``, ``MountainCarVecEnv``): the built-in envs, all copies in one compiled call;
 - :class:`GymVecEnv`, :class:`GymVectorVecEnv`: gymnasium's envs through the fast path (``env.step``, then one call);
-- :class:`VecDiscretizeObservation`: discrete(·) over any SB3 VecEnv of Box observations;
-- :class:`TransitionSource`: the buffers the learning loop reads (:mod:`~sb3_ertsq.vec_env.transitions`).
+- ``VecDiscretizeObservation``: discrete(·) over any SB3 VecEnv of Box observations;
+- ``TransitionSource``: the buffers the learning loop reads (``sb3_ertsq.vec_env.transitions``).
 """
 
 from sb3_ertsq.vec_env.env_util import make_discretized_vec_env, make_dummy_vec_env

@@ -13,7 +13,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from sb3_ertsq.models.tree.kernels import _accumulate, descend
+from sb3_ertsq.models.tree.kernels import descend
 from sb3_ertsq.models.tree.layout import (
     BOX_LOW,
     COUNT,
@@ -42,6 +42,7 @@ from sb3_ertsq.models.tree.layout import (
     s_delta_col,
     s_terminal_col,
 )
+from sb3_ertsq.models.tree.samples import _accumulate
 
 CHECK_MESSAGES = {
     1: "meta is inconsistent (n_nodes, n_leaves, ring position or size out of range)",

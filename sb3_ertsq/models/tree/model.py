@@ -20,14 +20,7 @@ import numpy as np
 from sb3_ertsq.core.validation import check_choice, check_int, check_real, check_vector
 from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.models.tree.invariants import CHECK_MESSAGES, tree_check
-from sb3_ertsq.models.tree.kernels import (
-    TreeArrays,
-    tree_insert,
-    tree_lookup,
-    tree_predict,
-    tree_split_candidates,
-    tree_split_key,
-)
+from sb3_ertsq.models.tree.kernels import TreeArrays, tree_lookup, tree_predict
 from sb3_ertsq.models.tree.layout import (
     ARRAY_NAMES,
     BOX_LOW,
@@ -71,6 +64,7 @@ from sb3_ertsq.models.tree.layout import (
     sum_reward_sq_col,
     sum_terminal_col,
 )
+from sb3_ertsq.models.tree.split import tree_insert, tree_split_candidates, tree_split_key
 
 
 @dataclass(frozen=True)

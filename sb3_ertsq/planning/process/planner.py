@@ -70,6 +70,11 @@ def _wait(process: subprocess.Popen[bytes], seconds: float) -> None:
 
 def _launch(fds: list[int]) -> subprocess.Popen[bytes]:
     """A fresh interpreter running the planner, inheriting only ``fds`` (its connection first)."""
+    if os.name != "posix":
+        raise PlannerError(
+            f"planner='lockstep' and 'async' start the planner with POSIX descriptor passing, which {sys.platform} lacks; "
+            "use planner='inline'"
+        )
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([PACKAGE_PARENT, *filter(None, [env.get("PYTHONPATH")])])
     # -P (Python 3.11+): the planner's current folder is not put on its path, so no module of the user's shadows ours

@@ -1,0 +1,147 @@
+"""Where a sweep's trials live, and how a trial whose worker died is noticed: a journal file (no server) or an RDB
+(PostgreSQL) with Optuna's heartbeat, and the journal's heartbeat of our own (Optuna's journal has none).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import socket
+import threading
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sb3_ertsq.experiment.registry import ExperimentError
+from sb3_ertsq.experiment.sweep.settings import SweepSettings
+
+
+def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_hint: int = 1) -> Any:
+    """The Optuna storage: a journal file by default or for a ``.log`` path, else the URL as given.
+
+    SQLite is warned about when more than one worker may write: it locks the whole file per write, and concurrent
+    workers fail with "database is locked" (use the journal file or PostgreSQL).
+    """
+    import optuna
+    from optuna.storages.journal import JournalFileBackend
+
+    if storage is None or storage.endswith(".log"):
+        path = output_dir / "study.log" if storage is None else Path(storage)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+    if "://" not in storage:
+        raise ExperimentError(f"--storage must be a path ending in .log or an Optuna URL (postgresql://...), got {storage!r}")
+    if storage.startswith("sqlite") and max(n_jobs, workers_hint) > 1:
+        warnings.warn(
+            "SQLite storage with more than one worker: SQLite locks the whole file on every write, so concurrent workers "
+            "fail with 'database is locked'; use a journal file (--storage study.log) or PostgreSQL",
+            UserWarning,
+            stacklevel=2,
+        )
+    return storage
+
+
+def rdb_storage(url: str, settings: SweepSettings) -> Any:
+    """An RDB storage (PostgreSQL, ...) with Optuna's own heartbeat: a trial whose worker stops beating for the grace
+    period is failed and retried with the same parameters by whichever worker notices (Optuna >= 4.9 names the
+    callback RetryHeartbeatStaleTrialCallback; older ones RetryFailedTrialCallback)."""
+    import optuna
+
+    storages = optuna.storages
+    with warnings.catch_warnings():
+        # Optuna marks the heartbeat as experimental; it is what its docs recommend for many workers
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        if hasattr(storages, "RetryHeartbeatStaleTrialCallback"):
+            callback = storages.RetryHeartbeatStaleTrialCallback(max_retry=3)
+            retry: dict[str, Any] = {"heartbeat_stale_trial_callback": callback}
+        else:
+            retry = {"failed_trial_callback": storages.RetryFailedTrialCallback(max_retry=3)}
+        return storages.RDBStorage(
+            url,
+            # one engine per process (Optuna's); pre-ping replaces connections the server dropped
+            engine_kwargs={"pool_pre_ping": True},
+            heartbeat_interval=max(int(settings.heartbeat_interval), 1),
+            grace_period=max(int(settings.grace), 2),
+            **retry,
+        )
+
+
+# ---------------------------------------------------------------------------------------------- liveness (journal)
+WORKER = f"{socket.gethostname()}:{os.getpid()}"
+
+
+class Heartbeat:
+    """Writes ``heartbeat`` (a time) on the trials this process runs, every ``interval`` seconds, from a thread.
+
+    Optuna's journal storage has no heartbeat of its own: a worker killed mid-trial leaves its trial RUNNING for
+    ever. :func:`reap_dead_trials` fails such trials (and queues them again) once their heartbeat is older than the
+    grace period, or at once when their worker was a process of this machine that no longer exists.
+    """
+
+    def __init__(self, study: Any, interval: float) -> None:
+        self.study, self.interval = study, interval
+        self.running: set[int] = set()
+        self.lock = threading.Lock()
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._beat, name="sb3_ertsq-sweep-heartbeat", daemon=True)
+        self.thread.start()
+
+    def add(self, trial: Any) -> None:
+        trial.set_user_attr("worker", WORKER)
+        trial.set_user_attr("heartbeat", time.time())
+        with self.lock:
+            self.running.add(trial._trial_id)
+
+    def remove(self, trial: Any) -> None:
+        with self.lock:
+            self.running.discard(trial._trial_id)
+
+    def _beat(self) -> None:
+        while not self.stopped.wait(self.interval):
+            with self.lock:
+                ids = list(self.running)
+            for trial_id in ids:
+                with contextlib.suppress(Exception):  # a trial that just finished cannot take attributes
+                    self.study._storage.set_trial_user_attr(trial_id, "heartbeat", time.time())
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.thread.join(timeout=5.0)
+
+
+def _worker_gone(worker: str) -> bool:
+    host, _, pid = worker.rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def reap_dead_trials(study: Any, grace: float, log: Callable[[str], None] = print) -> list[int]:
+    """Fail the RUNNING trials whose worker is dead, and queue each again with its parameters and seed."""
+    from optuna.trial import TrialState
+
+    reaped = []
+    now = time.time()
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        worker = trial.user_attrs.get("worker")
+        beat = trial.user_attrs.get("heartbeat", trial.datetime_start.timestamp() if trial.datetime_start else now)
+        dead = (worker is not None and worker != WORKER and _worker_gone(worker)) or now - beat > grace
+        if not dead:
+            continue
+        reason = f"its worker {worker} died (no heartbeat for {now - beat:.0f} s)"
+        study._storage.set_trial_user_attr(trial._trial_id, "fail_reason", reason)
+        study._storage.set_trial_user_attr(trial._trial_id, "reaped", True)
+        if not study._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL):
+            continue  # another worker reaped it first
+        study.enqueue_trial(trial.params, user_attrs={"retry_of": trial.number, "seed": trial.user_attrs.get("seed")})
+        reaped.append(trial.number)
+        log(f"trial {trial.number}: {reason}; failed and queued again with the same parameters")
+    return reaped
