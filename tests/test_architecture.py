@@ -54,7 +54,8 @@ def graph() -> dict[str, set[str]]:
 
 def test_every_room_has_a_floor() -> None:
     rooms = {room_of(name) for name in graph()}
-    assert rooms == set(FLOOR_OF), f"rooms without a floor: {rooms - set(FLOOR_OF)}; floors without a room: {set(FLOOR_OF) - rooms}"
+    assert rooms - set(FLOOR_OF) == set(), "rooms without a floor"
+    assert set(FLOOR_OF) - rooms == set(), "floors that name no room"
 
 
 def test_imports_go_down_or_stay_in_the_room() -> None:

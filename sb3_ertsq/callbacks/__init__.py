@@ -4,13 +4,13 @@ the one place that decides which logging callbacks ``learn()`` attaches by itsel
 Every class is a plain :class:`~stable_baselines3.common.callbacks.BaseCallback`: pass it to ``learn(callback=...)``
 alone, in a list or in a :class:`~stable_baselines3.common.callbacks.CallbackList`, next to SB3's own callbacks.
 
-- :mod:`sb3_ertsq.callbacks.metrics`: ``LearnerStatsCallback``, ``HParamCallback``, the periodic base;
-- :mod:`sb3_ertsq.callbacks.partition`: ``TreePartitionImageCallback`` and the partition's pictures;
-- :mod:`sb3_ertsq.callbacks.training`: ``EpisodesToThresholdCallback``, ``ModelCheckpointCallback``,
+- ``sb3_ertsq.callbacks.metrics``: :class:`LearnerStatsCallback`, :class:`HParamCallback`, the periodic base;
+- ``sb3_ertsq.callbacks.partition``: :class:`TreePartitionImageCallback` and the partition's pictures;
+- ``sb3_ertsq.callbacks.training``: :class:`EpisodesToThresholdCallback`, :class:`ModelCheckpointCallback`,
   ``PeriodicProgressBarCallback``;
-- ``sb3_ertsq.callbacks.defaults``: ``default_logging_callbacks``, what ``learn()`` adds without being asked.
+- ``sb3_ertsq.callbacks.defaults``: :func:`default_logging_callbacks`, what ``learn()`` adds without being asked.
 
-Every name is also importable from ``sb3_ertsq.callbacks`` itself.
+Every name is importable from ``sb3_ertsq.callbacks`` itself.
 """
 
 from sb3_ertsq.callbacks.defaults import DefaultLoggingCallbacks, attach_default_callbacks, default_logging_callbacks

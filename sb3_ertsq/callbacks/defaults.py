@@ -5,9 +5,9 @@
 hyperparameters. When training starts (and the logger is configured) it runs :func:`default_logging_callbacks`:
 
 - nothing when the model's logger writes nowhere;
-- :class:`~sb3_ertsq.callbacks.metrics.LearnerStatsCallback` when the model plans, replays or has a tree model;
-- with TensorBoard, :class:`~sb3_ertsq.callbacks.metrics.HParamCallback`, and
-  :class:`~sb3_ertsq.callbacks.partition.TreePartitionImageCallback` when the model has a tree over a 2-D state space.
+- :class:`~sb3_ertsq.callbacks.LearnerStatsCallback` when the model plans, replays or has a tree model;
+- with TensorBoard, :class:`~sb3_ertsq.callbacks.HParamCallback`, and
+  :class:`~sb3_ertsq.callbacks.TreePartitionImageCallback` when the model has a tree over a 2-D state space.
 
 A callback of the same class that the user passed replaces the default one.
 """
@@ -46,9 +46,9 @@ def default_logging_callbacks(
     """The logging callbacks for the model and its logger as they are now (the module docstring says which).
 
     :param model: the algorithm, with its logger configured (as in ``_setup_learn``)
-    :param stats_freq: the ``log_freq`` of :class:`~sb3_ertsq.callbacks.metrics.LearnerStatsCallback`
-    :param image_freq: the ``freq`` of :class:`~sb3_ertsq.callbacks.partition.TreePartitionImageCallback`
-    :param hparams: extra entries for :class:`~sb3_ertsq.callbacks.metrics.HParamCallback` (env id, seed, ...)
+    :param stats_freq: the ``log_freq`` of :class:`~sb3_ertsq.callbacks.LearnerStatsCallback`
+    :param image_freq: the ``freq`` of :class:`~sb3_ertsq.callbacks.TreePartitionImageCallback`
+    :param hparams: extra entries for :class:`~sb3_ertsq.callbacks.HParamCallback` (env id, seed, ...)
     """
     if not logger_writes(model):
         return []
@@ -68,9 +68,9 @@ def default_logging_callbacks(
 class DefaultLoggingCallbacks(LoggingCallbackList):
     """The :func:`default_logging_callbacks` of the model, chosen when training starts, stepped as one list.
 
-    :param stats_freq: the ``log_freq`` of :class:`~sb3_ertsq.callbacks.metrics.LearnerStatsCallback`
-    :param image_freq: the ``freq`` of :class:`~sb3_ertsq.callbacks.partition.TreePartitionImageCallback`
-    :param hparams: extra entries for :class:`~sb3_ertsq.callbacks.metrics.HParamCallback`
+    :param stats_freq: the ``log_freq`` of :class:`~sb3_ertsq.callbacks.LearnerStatsCallback`
+    :param image_freq: the ``freq`` of :class:`~sb3_ertsq.callbacks.TreePartitionImageCallback`
+    :param hparams: extra entries for :class:`~sb3_ertsq.callbacks.HParamCallback`
     :param exclude: callback classes to leave out (the user passed callbacks of these classes)
     """
 
