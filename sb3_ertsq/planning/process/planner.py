@@ -163,7 +163,7 @@ class PlannerProcess:
         self.wait_s = 0.0  # the learner's time spent waiting for the planner during this learn()
         self._at_learn_start = (0, 0, 0)
         try:
-            self.conn.send(settings)
+            self._send(settings)
             self._expect("ready", START_TIMEOUT_S, "starting and loading its kernels")
         except BaseException:
             self.close()
@@ -191,6 +191,14 @@ class PlannerProcess:
         if detail:
             how = "raised an exception"
         return PlannerError(f"the planner process (pid {self.process.pid}) {how}{detail}")
+
+    def _send(self, message: Any) -> None:
+        """Send ``message``; a planner that has exited meanwhile is reported as :meth:`_death` says (its traceback
+        included), not as a broken pipe."""
+        try:
+            self.conn.send(message)
+        except OSError:
+            raise self._death() from None
 
     def _expect(self, reply: str, timeout: float, doing: str) -> None:
         deadline = time.monotonic() + timeout
@@ -248,7 +256,7 @@ class PlannerProcess:
         if not _alive(self.process):
             raise self._death()
         self.timeout = timeout
-        self.conn.send(("learn",))
+        self._send(("learn",))
         self._expect("learning", self.timeout, "starting to learn")
         self._learning = True
         self.wait_s = 0.0
@@ -280,7 +288,7 @@ class PlannerProcess:
             return
         try:
             self.wait_for_step()
-            self.conn.send(("rest",))
+            self._send(("rest",))
             self._expect("resting", self.timeout, "finishing this learn() call")
         finally:
             self._learning = False
