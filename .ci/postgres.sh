@@ -17,6 +17,8 @@ for _ in $(seq 1 30); do
 done
 su postgres -c "psql -tAc \"SELECT 1 FROM pg_roles WHERE rolname='sb3_ertsq'\"" | grep -q 1 \
     || su postgres -c "psql -qc \"CREATE ROLE sb3_ertsq LOGIN PASSWORD 'sb3_ertsq'\"" >&2
+# CREATEDB: the sweep tests make a fresh database for each run of the schema race (and drop it)
+su postgres -c "psql -qc \"ALTER ROLE sb3_ertsq CREATEDB\"" >&2
 su postgres -c "psql -tAc \"SELECT 1 FROM pg_database WHERE datname='sb3_ertsq_test'\"" | grep -q 1 \
     || su postgres -c "createdb -O sb3_ertsq sb3_ertsq_test" >&2
 echo "postgresql://sb3_ertsq:sb3_ertsq@localhost/sb3_ertsq_test"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
@@ -10,6 +11,7 @@ import sys
 import uuid
 import warnings
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -330,6 +332,53 @@ def pg_trials(name: str) -> list:
         return optuna.load_study(study_name=name, storage=storage).get_trials()
     finally:
         storage.engine.dispose()
+
+
+@contextlib.contextmanager
+def fresh_database() -> Any:
+    """The URL of a new, empty PostgreSQL database on the test server, dropped afterwards (its role has CREATEDB)."""
+    import sqlalchemy
+
+    assert POSTGRES is not None
+    server = sqlalchemy.create_engine(POSTGRES, isolation_level="AUTOCOMMIT", poolclass=sqlalchemy.pool.NullPool)
+    name = f"sb3_ertsq_fresh_{uuid.uuid4().hex[:8]}"
+    with server.connect() as connection:
+        connection.execute(sqlalchemy.text(f"CREATE DATABASE {name}"))
+    try:
+        yield POSTGRES.rsplit("/", 1)[0] + "/" + name
+    finally:
+        with server.connect() as connection:
+            connection.execute(sqlalchemy.text(f"DROP DATABASE {name} WITH (FORCE)"))
+        server.dispose()
+
+
+SCHEMA_RACE = """
+import sys, warnings
+warnings.simplefilter("ignore")
+import optuna
+optuna.logging.set_verbosity(optuna.logging.ERROR)
+from sb3_ertsq.experiment.sweep import SweepSettings
+from sb3_ertsq.experiment.sweep.storage import rdb_storage
+storage = rdb_storage(sys.argv[1], SweepSettings(algo="qlearning", env="MazeEnv-v0"))
+optuna.create_study(study_name="race", storage=storage, load_if_exists=True)
+storage.engine.dispose()
+print("ok")
+"""
+
+
+@needs_postgres
+def test_workers_started_together_on_a_fresh_database_all_start():
+    """Six workers creating Optuna's tables on one new database at the same moment (a cluster job array): the schema
+    lock lets one create them and the others find them; none fails with UniqueViolation. A fresh database each run."""
+    for _ in range(2):
+        with fresh_database() as url:
+            workers = [
+                subprocess.Popen([sys.executable, "-c", SCHEMA_RACE, url], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                for _ in range(6)
+            ]
+            for worker in workers:
+                out, err = worker.communicate(timeout=300)
+                assert worker.returncode == 0 and out.strip() == b"ok", err.decode()[-2000:]
 
 
 @needs_postgres

@@ -10,7 +10,7 @@ import socket
 import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -43,10 +43,61 @@ def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_
     return storage
 
 
+# The PostgreSQL advisory lock that workers take while Optuna creates or upgrades its tables (any fixed 64-bit key:
+# the server's locks are per database, and only this package's workers take this one).
+SCHEMA_LOCK_KEY = 0x5B3E_27A5_0001
+# Other RDBs have no advisory lock: a worker that loses the race to create the tables tries again this many times.
+SCHEMA_ATTEMPTS = 5
+
+
+@contextlib.contextmanager
+def schema_lock(url: str) -> Iterator[None]:
+    """Hold PostgreSQL's advisory lock :data:`SCHEMA_LOCK_KEY` meanwhile (nothing for other RDBs).
+
+    Workers started together on a fresh database (a cluster job array) would otherwise each create Optuna's tables
+    at once, and all but one fail with ``UniqueViolation`` on PostgreSQL's catalog: with the lock the first creates
+    them and the others find them there.
+    """
+    if not url.startswith(("postgresql", "postgres:")):
+        yield
+        return
+    import sqlalchemy
+    from sqlalchemy.pool import NullPool
+
+    engine = sqlalchemy.create_engine(url, poolclass=NullPool)
+    try:
+        with engine.connect() as connection:
+            connection.execute(sqlalchemy.text("SELECT pg_advisory_lock(:key)"), {"key": SCHEMA_LOCK_KEY})
+            try:
+                yield
+            finally:
+                connection.execute(sqlalchemy.text("SELECT pg_advisory_unlock(:key)"), {"key": SCHEMA_LOCK_KEY})
+    finally:
+        engine.dispose()
+
+
 def rdb_storage(url: str, settings: SweepSettings) -> Any:
     """An RDB storage (PostgreSQL, ...) with Optuna's own heartbeat: a trial whose worker stops beating for the grace
     period is failed and retried with the same parameters by whichever worker notices (Optuna >= 4.9 names the
-    callback RetryHeartbeatStaleTrialCallback; older ones RetryFailedTrialCallback)."""
+    callback RetryHeartbeatStaleTrialCallback; older ones RetryFailedTrialCallback).
+
+    Creating it creates Optuna's tables on a fresh database: under :func:`schema_lock` on PostgreSQL, elsewhere
+    tried again when another worker created them at the same moment."""
+    import sqlalchemy
+
+    attempt = 1
+    while True:
+        try:
+            with schema_lock(url):
+                return _rdb_storage(url, settings)
+        except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.ProgrammingError):
+            if attempt == SCHEMA_ATTEMPTS:
+                raise
+            time.sleep(0.2 * attempt)
+            attempt += 1
+
+
+def _rdb_storage(url: str, settings: SweepSettings) -> Any:
     import optuna
 
     storages = optuna.storages
