@@ -314,30 +314,47 @@ class Float64Rewards(VecEnvWrapper):
         ("reward", float("nan"), "a non-finite reward"),
         ("reward", float("inf"), "a non-finite reward"),
         ("observation", float("nan"), "a non-finite observation"),
-        ("huge reward", 1e308, "would make Q non-finite"),
+        # finite, but their squares in the models' statistics (the tree's variances, the TD-error sums) overflow
+        ("float64 reward", 1.7e308, r"beyond ±1e\+100"),
+        ("reward", 1e155, r"beyond ±1e\+100"),
+        ("observation", 1e200, r"beyond ±1e\+100"),
     ],
 )
 def test_a_non_finite_value_stops_learn_at_its_step_and_the_model_stays_sound(
     tmp_path: Path, cls: type, where: str, value: float, what: str
 ) -> None:
     """The step is refused with an error naming the env, the step and the value; the model saves and loads."""
-    if where == "huge reward":
-        # a reward that overflows eq. 3 once Q is large (float64 rewards: SB3's DummyVecEnv would round to float32)
+    if where == "float64 reward":
+        # float64 rewards: SB3's DummyVecEnv would round them to float32
         env: Any = Float64Rewards(DummyVecEnv([lambda: Poisoned(at=0, where="reward", value=0.0)]), at=120, value=value)
-        kwargs = {"initial_q_value": 1e308}
     else:
-        env, kwargs = Poisoned(at=120, where=where, value=value), {}
-    model = cls(env, seed=0, bins=4, learning_rate=1.0, gamma=1.0, **kwargs)
+        env = Poisoned(at=120, where=where, value=value)
+    model = cls(env, seed=0, bins=4, learning_rate=1.0, gamma=1.0)
     with pytest.raises(NonFiniteValueError, match=what) as caught:
         model.learn(1000)
     message = str(caught.value)
     assert "Poisoned" in message and "env copy 0" in message and "at timestep 120" in message
     assert np.all(np.isfinite(model.q_table))
-    if where == "huge reward":
-        assert "1e+308" in message
+    if "beyond" in what:
+        assert f"{value:g}" in message
     model.save(tmp_path / "after")
-    restored = cls.load(tmp_path / "after")
+    restored = cls.load(tmp_path / "after", env=Poisoned(at=10**9, where="reward", value=0.0))
     assert np.array_equal(restored.q_table, model.q_table)
+    restored.learn(200)  # and it learns on
+
+
+@pytest.mark.parametrize("cls", ALGORITHMS)
+def test_an_update_that_would_overflow_q_is_refused(tmp_path: Path, cls: type) -> None:
+    """Q at both ends of float64: eq. 3's step from -1.7e308 towards 1.7e308 overflows, and is refused unapplied."""
+    model = cls(Poisoned(at=10**9, where="reward", value=0.0), seed=0, bins=4, learning_rate=0.5, gamma=1.0,
+                initial_q_value=1.7e308)  # fmt: skip
+    start = model.grid.cell(np.array([0.5, 0.5]))
+    model.q_table[start] = -1.7e308
+    with pytest.raises(NonFiniteValueError, match="would make Q non-finite") as caught:
+        model.learn(100)
+    assert "at timestep 1" in str(caught.value) and np.all(model.q_table[start] == -1.7e308)
+    model.save(tmp_path / "after")
+    assert np.array_equal(cls.load(tmp_path / "after").q_table, model.q_table)
 
 
 def test_a_refused_step_changes_nothing() -> None:
@@ -522,9 +539,10 @@ def test_subproc_vec_envs_of_gymnasium_envs_and_dead_workers(tmp_path: Path) -> 
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def test_saving_keeps_the_mode_writes_through_links_and_cleans_up(tmp_path: Path) -> None:
-    """An existing file keeps its mode, a new one gets 0o666 minus the umask, a link stays a link to the new file,
-    and temporary files of killed saves are removed (those of a live process are not)."""
+def test_saving_keeps_the_mode_replaces_links_and_cleans_up(tmp_path: Path) -> None:
+    """An existing file keeps its mode, a new one gets 0o666 minus the umask, a link at the path is replaced by the
+    file (the file it pointed to is left as it was: a planted link cannot redirect the write), and temporary files of
+    killed saves are removed (those of a live process are not)."""
     model = QLearning("MazeEnv-v0", seed=0).learn(200)
     path = tmp_path / "model.zip"
     old_umask = os.umask(0o027)
@@ -538,9 +556,11 @@ def test_saving_keeps_the_mode_writes_through_links_and_cleans_up(tmp_path: Path
     assert stat.S_IMODE(path.stat().st_mode) == 0o604
     link = tmp_path / "latest.zip"
     link.symlink_to(path)
+    before = QLearning.load(path).q_table
     model.learn(100)
     model.save(link)
-    assert link.is_symlink() and np.array_equal(QLearning.load(path).q_table, model.q_table)
+    assert not link.is_symlink() and np.array_equal(QLearning.load(link).q_table, model.q_table)
+    assert np.array_equal(QLearning.load(path).q_table, before) and not np.array_equal(before, model.q_table)
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     stale = tmp_path / f".model.zip.{dead.pid}.k3j4h5g6.tmp"
@@ -672,3 +692,39 @@ def test_sigint_and_sigterm_save_the_run_and_exit_non_zero(tmp_path: Path, signu
     assert config["status"] == "interrupted" and config["result"]["num_timesteps"] > 0
     assert ERTSQ.load(base).num_timesteps == config["result"]["num_timesteps"]
     assert ERTSQ.load(tmp_path / "model.checkpoint.zip").num_timesteps >= 20_000
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# What save() writes always loads
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def test_a_model_that_would_not_load_is_not_saved(tmp_path: Path) -> None:
+    """A tree whose sums were made infinite in memory, or an argument set to a value the constructor refuses: save()
+    raises naming the problem and writes nothing (an older file at the path is kept)."""
+    model = ERTSQ("MazeEnv-v0", seed=0).learn(500)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    kept = path.read_bytes()
+    model.tree_model.leaf_stats[0, 0, 0] = np.inf
+    with pytest.raises(ValueError, match=r"cannot be saved, its file would not load: the tree is inconsistent: .*NaN"):
+        model.save(path)
+    assert path.read_bytes() == kept
+    fresh = QLearning("MazeEnv-v0", seed=0)
+    fresh.gamma = 3.0
+    with pytest.raises(ValueError, match=r"its arguments are not valid: gamma"):
+        fresh.save(tmp_path / "other.zip")
+    assert not (tmp_path / "other.zip").exists()
+
+
+@pytest.mark.parametrize("planner", ["lockstep", "async"])
+def test_too_large_values_are_refused_with_a_planner_process_too(tmp_path: Path, planner: str) -> None:
+    """An observation of 1e200 (its Δi's square would overflow the tree's sums) is refused by the learner's half of
+    the step, and the model saves and loads."""
+    model = ERTSQ(Poisoned(at=120, where="observation", value=1e200), seed=0, bins=4, planner=planner)
+    with pytest.raises(NonFiniteValueError, match=r"beyond ±1e\+100") as caught:
+        model.learn(1000)
+    assert "at timestep 120" in str(caught.value)
+    model.save(tmp_path / "after.zip")
+    model.close()
+    assert ERTSQ.load(tmp_path / "after.zip").tree_model.n_inserts >= 100

@@ -624,19 +624,39 @@ class TabularAlgorithm(BaseAlgorithm):
     def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude: Any = None, include: Any = None) -> None:
         """Save the model as JSON and arrays, never pickles (sb3_ertsq.common.model_file).
 
-        A path is written atomically (a temporary file beside it, then renamed over it), through a symbolic link,
-        keeping the mode of the file it replaces; ``.zip`` is added to a path without a suffix, as SB3 does.
+        A path is written atomically (a temporary file beside it, then renamed over it), keeping the mode of the file
+        it replaces; a symbolic link at the path is replaced, not followed; ``.zip`` is added to a path without a
+        suffix, as SB3 does. What would not load back is refused before anything is written (a ValueError naming it):
+        a saved file always loads.
         """
         if exclude is not None or include is not None:
             raise ValueError("sb3_ertsq model files hold a fixed set of entries: exclude and include are not supported")
         data = save_util.file_data(self, self.grid)
         arrays = {"policy": {"q_table": self.policy.q_table}, "learner_state": self.learner_state.views()}
+        self._check_savable(data)
         if isinstance(path, (str, pathlib.Path)):
             target = pathlib.Path(path)
             target = target.with_suffix(".zip") if target.suffix == "" else target
             atomic_write(target, lambda handle: write_model_file(handle, data, arrays))
         else:
             write_model_file(path, data, arrays)
+
+    def _check_savable(self, data: dict[str, Any]) -> None:
+        """Refuse to write what ``load()`` would refuse: arguments the constructor rejects (an attribute set to a bad
+        value after construction), or arrays that break an invariant."""
+        problems = self._array_problems(
+            {"policy": {"q_table": self.policy.q_table}, "learner_state": self.learner_state.views()}
+        )
+        try:
+            # the arguments as load() reads them back (schedules rebuilt from their JSON), then as the constructor does
+            arguments = save_util.saved_arguments(type(self), ModelFile(data, {}), "the model")
+            type(self)(env=None, _init_setup_model=False, **from_json(arguments))
+        except (TypeError, ValueError) as error:
+            problems.append(f"its arguments are not valid: {error}")
+        if problems:
+            raise ValueError(
+                f"{type(self).__name__} cannot be saved, its file would not load: {'; '.join(problems)}; nothing was written"
+            )
 
     @classmethod
     def load(

@@ -18,11 +18,13 @@ from numba.experimental import structref
 
 from sb3_ertsq.core.faults import (
     DESCRIPTIONS,
+    MAX_MAGNITUDE,
     NON_FINITE_OBSERVATION,
     NON_FINITE_PLANNING_UPDATE,
     NON_FINITE_REWARD,
     NON_FINITE_UPDATE,
     OK,
+    VALUE_TOO_LARGE,
 )
 from sb3_ertsq.core.rng import randint, uniform
 from sb3_ertsq.core.structs import define_struct
@@ -113,15 +115,20 @@ def define_step_struct(proxy: type[structref.StructRefProxy], typeclass: type, f
 def step_fault(a: Any, h: Any) -> int:
     """Whether the step's real transitions must be refused, checked before any array is touched (faults module).
 
-    Non-finite rewards or observations (i_{t+1} or the reset observation), or an eq. 3 update that would not be
-    finite; OK (0) when the step may be learnt.
+    Non-finite rewards or observations (i_{t+1} or the reset observation), ones beyond ±MAX_MAGNITUDE (whose squares
+    would overflow the models' statistics), or an eq. 3 update that would not be finite; OK (0) when the step may be
+    learnt.
     """
     for k in range(a.rewards.shape[0]):
         if not math.isfinite(a.rewards[k]):
             return NON_FINITE_REWARD
+        if abs(a.rewards[k]) > MAX_MAGNITUDE:
+            return VALUE_TOO_LARGE
         for d in range(a.next_state.shape[1]):
             if not (math.isfinite(a.next_state[k, d]) and math.isfinite(a.reset_state[k, d])):
                 return NON_FINITE_OBSERVATION
+            if abs(a.next_state[k, d]) > MAX_MAGNITUDE or abs(a.reset_state[k, d]) > MAX_MAGNITUDE:
+                return VALUE_TOO_LARGE
         s, action = a.cell[k], a.actions[k]
         target = q_target(a.q, a.rewards[k], a.next_cell[k], a.terminated[k], h.gamma)
         if not math.isfinite(a.q[s, action] + h.learning_rate * (target - a.q[s, action])):
@@ -149,7 +156,8 @@ def step_fault_message(
             bad = ~np.isfinite(taken + learning_rate * (rewards + bootstrap - taken))
     else:
         states = np.concatenate([source.next_state, source.reset_state], axis=1)
-        bad = ~np.isfinite(rewards) | ~np.all(np.isfinite(states), axis=1)
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(rewards) <= MAX_MAGNITUDE) | ~np.all(np.abs(states) <= MAX_MAGNITUDE, axis=1)
     copies = np.flatnonzero(bad)
     where = f"env copy {int(copies[0])}" if copies.size else f"one of the {source.n_envs} env copies"
     values = f"reward {rewards.tolist()}, observation {source.next_state.tolist()}"

@@ -1,9 +1,10 @@
 """Writing a file so that a crash never leaves it half-written: a temporary file beside it, then one rename.
 
-:func:`atomic_write` writes through a symbolic link (the link keeps pointing at the new file), keeps the mode of the
-file it replaces (a new file gets the usual ``0o666`` less the umask), and removes temporary files that earlier
-writes left behind when their process was killed midway. Each temporary file carries its writer's process id, so a
-live writer's file is never touched.
+:func:`atomic_write` writes the path it is given: a symbolic link there is replaced by the new file, never followed
+(in a shared folder, a link planted where a model is saved would otherwise redirect the write to wherever it points).
+It keeps the mode of the regular file it replaces (a new file, or one replacing a link, gets the usual ``0o666`` less
+the umask), and removes temporary files that earlier writes left behind when their process was killed midway. Each
+temporary file carries its writer's process id, so a live writer's file is never touched.
 """
 
 from __future__ import annotations
@@ -68,14 +69,15 @@ def remove_stale_temporaries(target: Path) -> list[Path]:
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[IO[Any]], None], text: bool = False) -> Path:
-    """Write ``path`` with ``write(handle)`` atomically; returns the file written (the link's target for a link)."""
-    target = Path(os.path.realpath(path))
-    if target.is_dir():
+    """Write ``path`` with ``write(handle)`` atomically; returns the file written (a link at ``path`` is replaced)."""
+    target = Path(path)
+    if target.is_dir() and not target.is_symlink():
         raise IsADirectoryError(f"{target} is a directory, not a file to write")
     target.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(target)
     try:
-        mode = stat.S_IMODE(target.stat().st_mode)
+        existing = target.lstat()
+        mode = stat.S_IMODE(existing.st_mode) if stat.S_ISREG(existing.st_mode) else 0o666 & ~_umask()
     except FileNotFoundError:
         mode = 0o666 & ~_umask()
     fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent)
