@@ -204,6 +204,90 @@ def test_every_kind_of_damage_raises_damaged_model_file_error(tmp_path: Path) ->
         ERTSQ.load(io.BytesIO(cases["NaN Q-table"]))
 
 
+def central_directory_patched(raw: bytes, member: str, offset: int, value: bytes) -> bytes:
+    """``raw`` with bytes of ``member``'s central-directory record overwritten (a zip header that lies)."""
+    name = member.encode()
+    start = raw.index(b"PK\x01\x02")
+    while raw[start + 46 : start + 46 + len(name)] != name:
+        start = raw.index(b"PK\x01\x02", start + 4)
+    return raw[: start + offset] + value + raw[start + offset + len(value) :]
+
+
+def test_reading_is_bounded_before_anything_is_inflated(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """What a file makes load() allocate is checked from its headers first: a JSON bomb, a deeply nested JSON, an
+    .npy whose header declares more (or less) than it holds, an unexpected member, an encrypted member, an unusual
+    compression method, and arrays larger than the machine's memory are all refused, unread."""
+    import sb3_ertsq.common.model_file as model_file
+
+    raw = saved(ERTSQ("MazeEnv-v0", seed=0, model_memory=500, state_memory=1000).learn(300))
+    huge_npy = io.BytesIO()
+    np.lib.format.write_array_header_1_0(huge_npy, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)})
+    lzma = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(raw)) as source, zipfile.ZipFile(lzma, "w") as target:
+        for name in source.namelist():
+            target.writestr(name, source.read(name), compress_type=zipfile.ZIP_LZMA if name.endswith("q_table.npy") else None)
+    bomb = io.BytesIO()
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as target:
+        target.writestr("data", b'{"format": "' + b" " * (20 * 2**20) + b'"}')
+    cases = {
+        "inflates to": bomb.getvalue(),
+        "nested too deep": rewrite(raw, {"data": b"[" * 100_000 + b"]" * 100_000}),
+        "nested deeper than 32": rewrite(raw, {"data": b'{"format": ' + b"[" * 40 + b"]" * 40 + b"}"}),
+        r"declares a \[1000000000000\] float64 array": rewrite(raw, {"arrays/policy/q_table.npy": huge_npy.getvalue() + b"x"}),
+        "unexpected member 'notes.txt'": rewrite(raw, {"notes.txt": b"hello"}),
+        "is encrypted": central_directory_patched(raw, "arrays/policy/q_table.npy", 8, b"\x01\x00"),
+        "compression method 14": lzma.getvalue(),
+        "compression method 99": central_directory_patched(raw, "arrays/policy/q_table.npy", 10, b"\x63\x00"),
+    }
+    for match, content in cases.items():
+        with pytest.raises(DamagedModelFileError, match=match):
+            ERTSQ.load(io.BytesIO(content))
+    monkeypatch.setattr(model_file, "physical_memory", lambda: 50_000)
+    with pytest.raises(DamagedModelFileError, match=r"its arrays inflate to .* more than this machine's"):
+        ERTSQ.load(io.BytesIO(raw))
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "named"),
+    [
+        (("counters",), [1], "training counters"),
+        (("counters", "num_timesteps"), -3, "num_timesteps"),
+        (("successes",), 5, "success statistics"),
+        (("successes",), None, "success statistics"),
+        (("successes",), [1, 0], "success statistics"),
+        (("episodes",), [{"x": 1}], "episode statistics"),
+        (("episodes",), ["r"], "episode statistics"),
+        (("episodes",), [{"r": {"float": "nan"}, "l": 3}], "episode statistics"),
+        (("progress_remaining",), 7, "progress remaining"),
+        (("action_space", "n"), 10**30, "action_space|spaces"),
+        (("observation_space", "spaces", "state", "shape"), [10**12], "spaces"),
+        (("observation_space", "spaces", "state", "low"), 0.0, "spaces"),
+        (("observation_space", "spaces", "cell"), None, "spaces"),
+        (("grid", "bins"), [10**400, 2], "grid"),
+        (("arguments", "seed"), -1, "seed"),
+    ],
+)
+def test_every_field_of_the_json_is_checked_before_use(path: tuple[str, ...], value: Any, named: str) -> None:
+    """A file whose JSON holds a field of the wrong type or range is refused as damaged, naming the field (never an
+    AttributeError, TypeError, OverflowError or a plain ValueError, and never a model that fails later in learn())."""
+    raw = saved(QLearning("MazeEnv-v0", seed=0).learn(300))
+    data = data_of(raw)
+    parent = data
+    for key in path[:-1]:
+        parent = parent[key]
+    parent[path[-1]] = value
+    with pytest.raises(DamagedModelFileError, match=named):
+        QLearning.load(with_data(raw, data))
+
+
+def test_a_seed_numpy_cannot_take_is_refused_by_the_constructor() -> None:
+    """SB3 seeds NumPy's global generator, which takes seeds in [0, 2**32 - 1] only: others are refused at once."""
+    for seed in (-1, 2**32):
+        with pytest.raises(ValueError, match=r"seed must lie in \[0, 2\*\*32 - 1\]"):
+            QLearning("MazeEnv-v0", seed=seed)
+    assert QLearning("MazeEnv-v0", seed=2**32 - 1).seed == 2**32 - 1
+
+
 @pytest.mark.parametrize(
     ("name", "value", "cls"),
     [

@@ -89,7 +89,7 @@ class TabularAlgorithm(BaseAlgorithm):
     :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
     :param policy_kwargs: extra arguments for the policy
     :param verbose: 0 silent, 1 training information, 2 debug
-    :param seed: seed of every random draw (the model's own PRNG, the env and the action space)
+    :param seed: seed of every random draw (the model's own PRNG, the env and the action space), in [0, 2**32 - 1]
     :param device: kept for SB3 compatibility; tables live on the CPU
     :param _init_setup_model: whether to build the tables at construction (False when loading)
     """
@@ -146,7 +146,7 @@ class TabularAlgorithm(BaseAlgorithm):
         self.initial_q_value = check_real("initial_q_value", initial_q_value, -np.inf, np.inf, True, True)
         stats_window_size = check_int("stats_window_size", stats_window_size, 1)
         verbose = check_int("verbose", verbose, 0)
-        seed = check_seed(seed)
+        seed = check_seed(seed, bits=32)  # SB3 seeds NumPy's global generator, which takes no other
         if tensorboard_log is not None and not isinstance(tensorboard_log, (str, pathlib.Path)):
             raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
         if policy_kwargs is not None and not (isinstance(policy_kwargs, dict) and not policy_kwargs):
@@ -681,8 +681,9 @@ class TabularAlgorithm(BaseAlgorithm):
         """
         if custom_objects is not None and not isinstance(custom_objects, dict):
             raise ValueError(f"custom_objects must be a dict or None, got {custom_objects!r}")
-        raw, origin = save_util.read_source(path)
-        model = cls._from_file(read_model_file(raw, origin, expected=cls.__name__), origin, kwargs)
+        with save_util.opened_source(path) as (source, origin):
+            file = read_model_file(source, origin, expected=cls.__name__)
+        model = cls._from_file(file, origin, kwargs)
         if env is not None:
             model.set_env(env, force_reset=force_reset)
         return model
@@ -708,7 +709,18 @@ class TabularAlgorithm(BaseAlgorithm):
         model._check_spaces_against_grid(origin)
         save_util.restore_counters(model, file, origin)
         model._update_schedules()  # β and ε where the saved progress left them
-        model._setup_model()
+        q_table = file.arrays["policy"].get("q_table")
+        if q_table is not None and q_table.shape != (grid.n_cells, model.n_actions):
+            raise DamagedModelFileError(
+                f"{origin}: the Q-table is {list(q_table.shape)}, the grid and action space need "
+                f"{[grid.n_cells, model.n_actions]}"
+            )
+        try:
+            model._setup_model()
+        except ValueError as error:  # the arrays the file's arguments ask for do not fit this machine
+            if overrides:
+                raise
+            raise DamagedModelFileError(f"{origin}: {error}") from error
         model._commit_arrays(file.arrays, origin)
         return model
 
@@ -717,8 +729,8 @@ class TabularAlgorithm(BaseAlgorithm):
         if isinstance(load_path_or_dict, dict):
             arrays, origin = save_util.parameter_arrays(load_path_or_dict), "the given parameters"
         else:
-            raw, origin = save_util.read_source(load_path_or_dict)
-            arrays = read_model_file(raw, origin).arrays
+            with save_util.opened_source(load_path_or_dict) as (source, origin):
+                arrays = read_model_file(source, origin).arrays
         self._commit_arrays(arrays, origin)
 
     def _commit_arrays(self, arrays: dict[str, dict[str, np.ndarray]], origin: str) -> None:
@@ -757,6 +769,8 @@ class TabularAlgorithm(BaseAlgorithm):
             isinstance(action, gym.spaces.Discrete)
             and int(action.start) == 0
             and isinstance(observation, gym.spaces.Dict)
+            and set(observation.spaces) == {STATE_KEY, CELL_KEY}
+            and isinstance(observation[STATE_KEY], gym.spaces.Box)
             and observation[STATE_KEY].shape == (grid.n_dims,)
             and observation[CELL_KEY] == gym.spaces.Discrete(grid.n_cells)
         )

@@ -31,8 +31,11 @@ class ArrayBank(th.nn.Module):
     """Named numpy arrays kept as torch buffers: saved by SB3 as state dicts and loaded in place."""
 
     def add(self, name: str, array: np.ndarray) -> np.ndarray:
-        """Register ``array`` (copied once, C-contiguous) and return the numpy view kernels should use."""
-        self.register_buffer(name, th.from_numpy(np.ascontiguousarray(array).copy()))
+        """Register ``array`` and return the numpy view kernels should use. The callers hand over freshly allocated
+        arrays, so one that owns C-contiguous writeable memory becomes the buffer as it is (no transient second copy
+        of a large table); any other is copied."""
+        owned = array.flags.owndata and array.flags.c_contiguous and array.flags.writeable
+        self.register_buffer(name, th.from_numpy(array if owned else np.array(array, order="C", copy=True)))
         return self.view(name)
 
     def view(self, name: str) -> np.ndarray:
@@ -95,8 +98,8 @@ class TabularPolicy(BasePolicy):
     @classmethod
     def load(cls, path: str, device: th.device | str = "auto") -> TabularPolicy:
         """Load a policy saved by :meth:`save`, without unpickling anything (DamagedModelFileError if it is not one)."""
-        raw = Path(path).read_bytes()
-        file = read_model_file(raw, str(path))
+        with Path(path).open("rb") as handle:
+            file = read_model_file(handle, str(path))
         data = file.data
         if data.get("policy") != cls.__name__:
             raise DamagedModelFileError(f"{path} does not hold a {cls.__name__} (it holds {data.get('policy')!r})")

@@ -10,11 +10,14 @@ user's own input. Nothing here depends on the algorithms: the functions take any
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import io
+import math
 import pathlib
 from collections import deque
-from typing import Any
+from collections.abc import Iterator
+from typing import Any, BinaryIO, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -23,6 +26,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_ertsq.common.model_file import (
     DamagedModelFileError,
     ModelFile,
+    shown,
     space_from_json,
     space_to_json,
 )
@@ -83,8 +87,11 @@ def file_data(model: BaseAlgorithm, grid: UniformGrid) -> dict[str, Any]:
     }
 
 
-def read_source(source: str | pathlib.Path | io.IOBase) -> tuple[bytes, str]:
-    """The bytes of a model file given by path (``.zip`` added when missing, as ``save`` does) or open file."""
+@contextlib.contextmanager
+def opened_source(source: str | pathlib.Path | io.IOBase) -> Iterator[tuple[bytes | BinaryIO, str]]:
+    """A model file given by path (``.zip`` added when missing, as ``save`` does) or open file, as
+    :func:`~sb3_ertsq.common.model_file.read_model_file` takes it (a path is opened and read in place, not whole into
+    memory; a stream that cannot seek is read whole), with its name for messages."""
     if isinstance(source, (str, pathlib.Path)):
         path = pathlib.Path(source)
         if not path.exists() and path.suffix == "":
@@ -93,11 +100,19 @@ def read_source(source: str | pathlib.Path | io.IOBase) -> tuple[bytes, str]:
             raise FileNotFoundError(f"no model file at {path}")
         if path.is_dir():
             raise IsADirectoryError(f"{path} is a directory, not a model file")
-        return path.read_bytes(), str(path)
+        with path.open("rb") as handle:
+            yield handle, str(path)
+        return
+    origin = getattr(source, "name", "the given file")
+    if isinstance(source, io.TextIOBase):
+        raise TypeError(f"a model file must be opened in binary mode, got {type(source).__name__}")
+    if source.seekable():
+        yield cast(BinaryIO, source), origin
+        return
     raw = source.read()
     if not isinstance(raw, bytes):
         raise TypeError(f"a model file must be opened in binary mode, got {type(source).__name__}")
-    return raw, getattr(source, "name", "the given file")
+    yield raw, origin
 
 
 def saved_arguments(cls: type[BaseAlgorithm], file: ModelFile, origin: str) -> dict[str, Any]:
@@ -135,7 +150,7 @@ def saved_grid(file: ModelFile, origin: str) -> UniformGrid:
         if file.legacy:
             return UniformGrid(data["_grid_bins"], data["_grid_low"], data["_grid_high"])
         return UniformGrid(data["grid"]["bins"], data["grid"]["low"], data["grid"]["high"])
-    except (KeyError, TypeError, ValueError) as error:
+    except (KeyError, TypeError, ValueError, OverflowError, ArithmeticError) as error:
         raise DamagedModelFileError(f"{origin}: no valid discretization grid ({error})") from error
 
 
@@ -147,28 +162,48 @@ def saved_spaces(file: ModelFile, grid: UniformGrid, origin: str) -> tuple[space
         return discretized_space(state, grid), spaces.Discrete(int(n_actions) or 1)
     try:
         return space_from_json(file.data["observation_space"]), space_from_json(file.data["action_space"])
-    except (KeyError, TypeError, ValueError) as error:
+    except (KeyError, TypeError, ValueError, OverflowError, ArithmeticError) as error:
         raise DamagedModelFileError(f"{origin}: the spaces are not valid ({error})") from error
 
 
 def restore_counters(model: BaseAlgorithm, file: ModelFile, origin: str) -> None:
-    """The training counters, progress and episode statistics of ``file`` into ``model`` (each checked)."""
+    """The training counters, progress and episode statistics of ``file`` into ``model``, each checked for the type
+    and range SB3's logging and ``learn()`` take (a file holding anything else is damaged, naming the entry)."""
     data = file.data
     counters = data if file.legacy else data.get("counters", {})
+    if not isinstance(counters, dict):
+        raise DamagedModelFileError(f"{origin}: the training counters are not a JSON object (got {shown(counters)})")
     for name in COUNTERS:
         value = counters.get(name, getattr(model, name, 0))
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise DamagedModelFileError(f"{origin}: the counter {name} = {value!r} is not a non-negative int")
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**63:
+            raise DamagedModelFileError(f"{origin}: the counter {name} = {shown(value)} is not an int in [0, 2**63)")
         setattr(model, name, value)
     if model.n_envs < 1:
         model.n_envs = 1
     progress = data.get("_current_progress_remaining" if file.legacy else "progress_remaining", 1.0)
-    model._current_progress_remaining = float(progress) if isinstance(progress, (int, float)) else 1.0
+    if isinstance(progress, bool) or not isinstance(progress, (int, float)) or not 0.0 <= progress <= 1.0:
+        raise DamagedModelFileError(f"{origin}: the progress remaining = {shown(progress)} is not a number in [0, 1]")
+    model._current_progress_remaining = float(progress)
     episodes = [] if file.legacy else data.get("episodes", [])
-    if not isinstance(episodes, list) or not all(isinstance(e, dict) for e in episodes):
-        raise DamagedModelFileError(f"{origin}: the episode statistics are not a list of records")
+    if not isinstance(episodes, list) or not all(_is_episode(episode) for episode in episodes):
+        raise DamagedModelFileError(
+            f"{origin}: the episode statistics are not a list of records with finite numbers r and l (got {shown(episodes)})"
+        )
+    successes = [] if file.legacy else data.get("successes", [])
+    if not isinstance(successes, list) or not all(isinstance(success, bool) for success in successes):
+        raise DamagedModelFileError(f"{origin}: the success statistics are not a list of booleans (got {shown(successes)})")
     model.ep_info_buffer = deque(episodes, maxlen=model._stats_window_size)
-    model.ep_success_buffer = deque([] if file.legacy else data.get("successes", []), maxlen=model._stats_window_size)
+    model.ep_success_buffer = deque(successes, maxlen=model._stats_window_size)
+
+
+def _is_episode(record: Any) -> bool:
+    """Whether ``record`` is an episode record as SB3's logging reads it: finite numbers under r and l (and t, where
+    it is there, as Monitor writes it)."""
+    return isinstance(record, dict) and all(
+        not isinstance(record.get(key), bool) and isinstance(record.get(key), (int, float)) and math.isfinite(record[key])
+        for key in ("r", "l", "t")
+        if key in record or key != "t"
+    )
 
 
 def parameter_arrays(parameters: dict[str, dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
@@ -209,9 +244,11 @@ def array_problems(
     if rng.shape != (RNG_STATE_SIZE,) or not np.any(rng):
         problems.append("the PRNG state is invalid")
     for prefix, component in components.items():
-        own = {name: np.ascontiguousarray(given["learner_state"][f"{prefix}_{name}"]) for name in component.ARRAY_NAMES}
+        own = {name: given["learner_state"][f"{prefix}_{name}"] for name in component.ARRAY_NAMES}
+        # validated where they are (a file's arrays are read writeable and C-ordered); a copy only of what is not
+        adoptable = all(array.flags.c_contiguous and array.flags.writeable for array in own.values())
         try:
-            type(component).from_arrays(own, copy=True, validate=True, **component.config)
+            type(component).from_arrays(own, copy=not adoptable, validate=True, **component.config)
         except (TypeError, ValueError) as error:
             problems.append(f"the {component.description} is inconsistent: {error}")
     return problems

@@ -56,12 +56,14 @@ def check_vector(name: str, value: Any, n_dims: int, *, broadcast: bool = False)
     return np.ascontiguousarray(vector)
 
 
-def check_seed(seed: Any) -> int | None:
-    """A seed: an int (any size; only its low 64 bits matter) or None."""
+def check_seed(seed: Any, bits: int | None = None) -> int | None:
+    """A seed: an int or None; with ``bits``, one in [0, 2**bits - 1] (else any size: only its low 64 bits matter)."""
     if seed is None:
         return None
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
         raise TypeError(f"seed must be an int or None, got {seed!r}")
+    if bits is not None and not 0 <= seed < 2**bits:
+        raise ValueError(f"seed must lie in [0, 2**{bits} - 1], got {seed}")
     return int(seed)
 
 
