@@ -14,7 +14,7 @@ import sys
 import types
 import typing
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 from sb3_ertsq.experiment.hyperparams import (
     parse_overrides,
@@ -132,7 +132,7 @@ def _run_plot(namespace: argparse.Namespace) -> int:
             for label, (x, mean, _) in curves.items():
                 print(f"{label}: {len(x)} points, last {namespace.y} {mean[-1]:.6g} at {namespace.x} {x[-1]:.6g}")
     except (CLIError, ExperimentError) as error:
-        parser.error(str(error))
+        usage_error(parser, error)
     print(f"wrote {namespace.out}")
     return 0
 
@@ -183,7 +183,7 @@ def _run_enjoy(namespace: argparse.Namespace) -> int:
             )
         )
     except (CLIError, ExperimentError) as error:
-        namespace.command_parser.error(str(error))
+        usage_error(namespace.command_parser, error)
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     return 0
@@ -260,12 +260,26 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
             grace_period=namespace.grace_period,
         )
     except (CLIError, ExperimentError) as error:
-        namespace.command_parser.error(str(error))
+        usage_error(namespace.command_parser, error)
     try:
         run_sweep(settings)
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     return 0
+
+
+# A usage error is cut to this many characters: a value given on the command line or in a file can be megabytes long.
+MAX_ERROR_CHARS = 2000
+
+
+def cut(message: str, limit: int = MAX_ERROR_CHARS) -> str:
+    """``message``, cut to ``limit`` characters, saying how many more there were."""
+    return message if len(message) <= limit else f"{message[:limit]}... ({len(message) - limit} more characters)"
+
+
+def usage_error(parser: argparse.ArgumentParser, error: Exception) -> NoReturn:
+    """Exit with status 2 and the usage, as argparse does, saying (cut to :data:`MAX_ERROR_CHARS`) what was wrong."""
+    parser.error(cut(str(error)))
 
 
 # The exit status of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, as shells report it)
@@ -277,7 +291,7 @@ def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, c
     try:
         train(TrainArgs(**values), command=command)
     except ExperimentError as error:
-        parser.exit(2, f"{parser.prog}: error: {error}\n")
+        parser.exit(2, f"{parser.prog}: error: {cut(str(error))}\n")
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     return 0

@@ -11,6 +11,8 @@ import io
 import json
 import os
 import random
+import re
+import shutil
 import signal
 import stat
 import subprocess
@@ -716,6 +718,48 @@ def test_every_bad_flag_is_a_usage_error(
     assert re.search(message, capsys.readouterr().err)
 
 
+BILLION_LAUGHS = "".join(
+    ["a: &a [x, x, x, x, x, x, x, x, x, x]\n"]
+    + [f"{chr(98 + k)}: &{chr(98 + k)} [{', '.join([f'*{chr(97 + k)}'] * 10)}]\n" for k in range(8)]
+)
+
+
+def test_names_files_and_yaml_the_system_would_refuse_are_usage_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Before training, each of these exits with status 2 naming the argument (no traceback, nothing trained): a
+    300-character --run-name or --save-path component (ENAMETOOLONG), --tensorboard-log naming a file, a hyperparameter
+    file that is not UTF-8, a YAML alias bomb given with -p or in the file (refused before anything expands it, in
+    well under a second); and a huge value is cut in the message."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    latin1 = tmp_path / "latin1.yml"
+    latin1.write_bytes("MazeEnv-v0:\n  learning_rate: 0.5 # \xe9t\xe9\n".encode("latin-1"))
+    bomb_file = tmp_path / "bomb.yml"
+    bomb_file.write_text(BILLION_LAUGHS + "MazeEnv-v0: {bins: *i}\n")
+    long = "x" * 300
+    cases = [
+        (["--run-name", long], r"--run-name: the name 'x+\.\.\. is 302 bytes long; names here hold at most 255"),
+        (["--save-path", str(tmp_path / long / "model")], r"--save-path: the name 'x+\.\.\. is 300 bytes long"),
+        (["--save-path", str(tmp_path / long)], r"--save-path: the name 'x+\.\.\. is 30\d bytes long"),
+        (["--tensorboard-log", str(a_file)], "--tensorboard-log: .*a_file is a file; give a folder"),
+        (["--hyperparams", str(latin1)], "latin1.yml is not UTF-8 text"),
+        (["--hyperparams", str(bomb_file)], "bomb.yml: the YAML expands, its aliases followed, to more than 100000"),
+        (["-p", "bins=" + BILLION_LAUGHS.replace("\n", ", ").join("{}")], "-p 'bins': the YAML expands"),
+        (["-p", "learning_rate=[" + "1, " * 20_000 + "1]"], r"\.\.\. \(\d+ more characters\)"),
+    ]
+    for argv, message in cases:
+        start = time.perf_counter()
+        with pytest.raises(SystemExit) as caught:
+            cli_main(["train", "--algo", "qlearning", "--env", "MazeEnv-v0", "--total-timesteps", "100", "--no-progress-bar",
+                      "--save-path", str(tmp_path / "m"), *argv])  # fmt: skip
+        err = capsys.readouterr().err
+        assert caught.value.code == 2, (argv[0], err[-500:])
+        assert re.search(message, err), (argv[0], err[-500:])
+        assert "Traceback" not in err and len(err) < 5000 and time.perf_counter() - start < 5, argv[0]
+    assert not (tmp_path / "m.zip").exists()
+
+
 def test_the_save_path_is_checked_before_training(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A save path that is a directory is a usage error before any training."""
     (tmp_path / "model.zip").mkdir()
@@ -748,6 +792,50 @@ def test_a_failed_final_save_goes_to_a_fallback(tmp_path: Path, monkeypatch: pyt
     config = yaml.safe_load((workdir / "model.config.yml").read_text())
     assert config["status"] == "finished" and "No space left" in config["save_error"]
     assert config["model_path"] == str(workdir / "model.zip")
+
+
+def test_a_checkpoint_that_cannot_be_written_is_a_warning(tmp_path: Path) -> None:
+    """A checkpoint that cannot be written (its folder's name taken by a file) warns, naming the path and the reason,
+    and learning goes on to the end."""
+    from sb3_ertsq.callbacks import ModelCheckpointCallback
+
+    (tmp_path / "taken").write_text("not a folder")
+    checkpoint = ModelCheckpointCallback(tmp_path / "taken" / "model.checkpoint.zip", freq=200)
+    with pytest.warns(RuntimeWarning, match=r"checkpoint at \d+ timesteps not written to .*taken.*training goes on"):
+        model = QLearning("MazeEnv-v0", seed=0).learn(1000, callback=checkpoint)
+    assert model.num_timesteps == 1000 and checkpoint.failures == 5 and checkpoint.saved_at is None
+    assert isinstance(checkpoint.last_error, OSError)
+
+
+@pytest.mark.slow
+def test_a_run_whose_folder_vanishes_keeps_training_and_saves_to_the_fallback(tmp_path: Path) -> None:
+    """``train --checkpoint-freq``: the run's folder replaced mid-training by a file (so every write there fails, as on
+    a full disk) makes the checkpoints warnings; the run finishes (rc 0) and the final model is saved in the working
+    folder, said so."""
+    runs, workdir = tmp_path / "runs", tmp_path / "work"
+    workdir.mkdir()
+    command = [sys.executable, "-m", "sb3_ertsq.cli", "train", "--algo", "qlearning", "--env", "MazeEnv-v0",
+               "--total-timesteps", "3000000", "--checkpoint-freq", "20000", "--no-progress-bar",
+               "--save-path", str(runs / "model"), "--run-name", "r"]  # fmt: skip
+    process = subprocess.Popen(command, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (runs / "model.checkpoint.zip").exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert process.poll() is None, "the run ended before its first checkpoint"
+    while True:  # a checkpoint may recreate the folder between the two steps: then again
+        shutil.rmtree(runs, ignore_errors=True)
+        try:
+            runs.write_text("not a folder")
+            break
+        except IsADirectoryError:
+            continue
+    _, err = process.communicate(timeout=300)
+    assert process.returncode == 0, err
+    assert "not written to" in err and "training goes on" in err and "Traceback" not in err
+    assert f"the model is saved at {workdir / 'model.zip'}" in err
+    config = yaml.safe_load((workdir / "model.config.yml").read_text())
+    assert config["status"] == "finished" and config["checkpoint_failures"] >= 1
+    assert QLearning.load(workdir / "model.zip").num_timesteps == 3_000_000
 
 
 @pytest.mark.slow

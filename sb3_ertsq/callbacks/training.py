@@ -101,6 +101,9 @@ class ModelCheckpointCallback(PeriodicCallback):
     Unlike SB3's ``CheckpointCallback`` (one new file per checkpoint, a test on every call), this keeps one file, the
     latest state: a crash or a kill loses at most ``freq`` calls of learning.
 
+    A checkpoint that cannot be written (a full disk, a folder removed) is a warning, not the end of the run: the
+    previous checkpoint stays as it was (saves are atomic), training goes on, and the next checkpoint tries again.
+
     :param path: the checkpoint file
     :param freq: save every ``freq`` calls (one call per ``env.step()``, i.e. ``n_envs`` timesteps)
     :param verbose: 0 silent, 1 a line per checkpoint
@@ -110,9 +113,22 @@ class ModelCheckpointCallback(PeriodicCallback):
         super().__init__(freq=freq, verbose=verbose)
         self.path = Path(path)
         self.saved_at: int | None = None
+        self.failures = 0
+        self.last_error: OSError | None = None
 
     def _on_step(self) -> bool:
-        self.model.save(self.path)
+        try:
+            self.model.save(self.path)
+        except OSError as error:
+            self.failures += 1
+            self.last_error = error
+            kept = f"the checkpoint of {self.saved_at} timesteps is kept" if self.saved_at is not None else "none is kept"
+            warnings.warn(
+                f"checkpoint at {self.num_timesteps} timesteps not written to {self.path} ({error}); training goes on, {kept}",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            return True
         self.saved_at = self.num_timesteps
         if self.verbose >= 1:
             print(f"checkpoint: {self.path} at {self.num_timesteps} timesteps")

@@ -41,7 +41,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
-from sb3_ertsq.core.validation import physical_memory
+from sb3_ertsq.core.validation import physical_memory, shown
 from sb3_ertsq.version import __version__
 
 FORMAT = "sb3_ertsq model"
@@ -184,12 +184,6 @@ def _json_int(description: dict[str, Any], key: str, least: int) -> int:
     if not isinstance(value, int) or isinstance(value, bool) or not least <= value < 2**62:
         raise ValueError(f"a Discrete space's {key} must be an int in [{least}, 2**62), got {shown(value)}")
     return int(value)
-
-
-def shown(value: Any, limit: int = 80) -> str:
-    """``repr(value)``, cut to ``limit`` characters (a damaged entry can be megabytes long)."""
-    text = repr(value)
-    return text if len(text) <= limit else f"{text[: limit - 3]}..."
 
 
 def pickled_entries(value: Any, where: str = "data") -> list[str]:

@@ -26,12 +26,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_ertsq.common.model_file import (
     DamagedModelFileError,
     ModelFile,
-    shown,
     space_from_json,
     space_to_json,
 )
 from sb3_ertsq.common.schedules import schedule_from_json, schedule_to_json
 from sb3_ertsq.core.rng import RNG_STATE_SIZE
+from sb3_ertsq.core.validation import shown
 from sb3_ertsq.representation.discretize import discretized_space
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 

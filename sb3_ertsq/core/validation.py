@@ -88,3 +88,10 @@ def check_memory(owner: str, needs: dict[str, int]) -> None:
         raise ValueError(
             f"{owner} needs {total / 1e9:.3g} GB for its arrays but this machine has {available / 1e9:.3g} GB: {parts}"
         )
+
+
+def shown(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters, for error messages (a value read from a file or given on the
+    command line can be megabytes long)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."

@@ -19,6 +19,7 @@ import yaml
 
 from sb3_ertsq.common.save_util import SCHEDULED
 from sb3_ertsq.common.schedules import schedule_from_json
+from sb3_ertsq.core.validation import shown
 from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
 
 # Keys of an rl-zoo3-style entry that are not the algorithm's hyperparameters: the policy (rl-zoo3 names it in every
@@ -57,6 +58,52 @@ def allowed_hyperparameters(cls: type) -> list[str]:
     return [*dict.fromkeys([*names, *EXTRA_KEYS])]
 
 
+# What a hyperparameter file or a -p value may hold: its text, and its values counted with every alias expanded (a
+# 300-byte YAML "billion laughs" expands to 10^9 values once copied or printed; a real entry holds a few dozen).
+MAX_YAML_BYTES = 2**20
+MAX_YAML_VALUES = 100_000
+
+
+def read_yaml(text: str, what: str) -> Any:
+    """``text`` as YAML (safe_load), refused with ExperimentError when it is larger than :data:`MAX_YAML_BYTES` or
+    expands, aliases followed, to more than :data:`MAX_YAML_VALUES` values. The aliases of safe_load share their
+    objects, so the count is made before anything walks the values out (copying, printing, saving the config)."""
+    if len(text) > MAX_YAML_BYTES:
+        raise ExperimentError(f"{what}: {len(text)} characters of YAML, more than the {MAX_YAML_BYTES} allowed")
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ExperimentError(f"{what} is not valid YAML: {shown(str(error), 300)}") from error
+    except RecursionError:
+        raise ExperimentError(f"{what}: the YAML is nested too deep") from None
+    if expanded_size(value) > MAX_YAML_VALUES:
+        raise ExperimentError(f"{what}: the YAML expands, its aliases followed, to more than {MAX_YAML_VALUES} values")
+    return value
+
+
+def expanded_size(value: Any) -> int:
+    """How many values ``value`` holds with every shared (aliased) object counted each time it appears; computed
+    once per object, so a bomb is measured without being expanded."""
+    sizes: dict[int, int] = {}
+    order: list[Any] = []
+    stack, seen = [value], set()
+    while stack:  # children before parents, without recursion
+        item = stack.pop()
+        if id(item) in seen or not isinstance(item, (dict, list)):
+            continue
+        seen.add(id(item))
+        order.append(item)
+        stack.extend(item.values() if isinstance(item, dict) else item)
+
+    def size(item: Any) -> int:
+        return sizes.get(id(item), 1)
+
+    for item in reversed(order):
+        children = [*item.keys(), *item.values()] if isinstance(item, dict) else item
+        sizes[id(item)] = min(1 + sum(size(child) for child in children), MAX_YAML_VALUES + 1)
+    return size(value)
+
+
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``["key=value", ...]`` as a dict, each value read as YAML (numbers, lists, booleans, null, strings)."""
     overrides: dict[str, Any] = {}
@@ -64,22 +111,20 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise ExperimentError(f"-p expects key=value, got {item!r}")
-        try:
-            overrides[key] = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError as error:
-            raise ExperimentError(f"-p {key}: cannot read {text!r} as a YAML value: {error}") from error
+            raise ExperimentError(f"-p expects key=value, got {shown(item)}")
+        overrides[key] = read_yaml(text, f"-p {shown(key)}") if text.strip() else None
     return overrides
 
 
 def read_hyperparams_file(path: Path) -> dict[str, Any]:
     """The mapping of env ids to entries that ``path`` holds (an empty file holds none); ExperimentError otherwise."""
     try:
-        content = yaml.safe_load(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise ExperimentError(f"the hyperparameter file {path} is not UTF-8 text: {error}") from error
     except OSError as error:
         raise ExperimentError(f"cannot read the hyperparameter file {path}: {error}") from error
-    except yaml.YAMLError as error:
-        raise ExperimentError(f"{path} is not valid YAML: {error}") from error
+    content = read_yaml(text, f"the hyperparameter file {path}")
     if content is None:
         return {}
     if not isinstance(content, dict):
@@ -102,7 +147,7 @@ def load_hyperparams(path: Path | None, env_id: str) -> tuple[dict[str, Any], st
         return {}, f"{path} has no entry for {env_id} (it has: {known}); using the library defaults"
     entry = content[env_id] or {}
     if not isinstance(entry, dict):
-        raise ExperimentError(f"{path}: the entry of {env_id} must be a mapping, got {entry!r}")
+        raise ExperimentError(f"{path}: the entry of {env_id} must be a mapping, got {shown(entry)}")
     return dict(entry), None
 
 

@@ -31,7 +31,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from sb3_ertsq.callbacks import EpisodesToThresholdCallback, ModelCheckpointCallback, algorithm_hyperparameters
 from sb3_ertsq.callbacks.defaults import DefaultLoggingCallbacks
 from sb3_ertsq.core.files import atomic_write
-from sb3_ertsq.core.validation import check_int
+from sb3_ertsq.core.validation import check_int, shown
 from sb3_ertsq.experiment.hyperparams import (
     default_hyperparams_file,
     load_hyperparams,
@@ -197,6 +197,15 @@ def check_writable(path: Path, what: str) -> None:
         raise CLIError(f"{what}: {path} is not writable")
 
 
+def _checkpoint_record(callbacks: list[Any]) -> dict[str, Any]:
+    """How many checkpoints could not be written, and the last reason (for the run's configuration file)."""
+    for callback in callbacks:
+        if isinstance(callback, ModelCheckpointCallback) and callback.failures:
+            error = callback.last_error
+            return {"checkpoint_failures": callback.failures, "checkpoint_error": f"{type(error).__name__}: {error}"}
+    return {}
+
+
 def fallback_paths(name: str) -> list[Path]:
     """Where a model goes when its save path fails at the end of training: the working folder, then the temp folder."""
     return [Path.cwd() / name, Path(tempfile.gettempdir()) / name]
@@ -291,14 +300,53 @@ def plan_run(args: TrainArgs) -> RunPlan:
         hint = " (pass --total-timesteps, or n_timesteps in the hyperparameters)" if "total_timesteps" in str(error) else ""
         raise CLIError(f"{error}{hint}") from error
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
-        raise CLIError(f"env_kwargs must be a mapping of gym.make keyword arguments, got {env_kwargs!r}")
+        raise CLIError(f"env_kwargs must be a mapping of gym.make keyword arguments, got {shown(env_kwargs)}")
     threshold = args.episode_length_threshold
     if threshold is None:
         threshold = PAPER_THRESHOLDS.get(args.env)
     run_name = args.run_name or f"{args.env}__{args.algo}__{args.seed}__{int(time.time())}"
-    return RunPlan(
+    plan = RunPlan(
         cls, path, hyperparams, total_timesteps, n_envs, env_kwargs, run_name, save_base(args.save_path, run_name), threshold
     )
+    _check_paths(plan, args)
+    return plan
+
+
+def _check_paths(plan: RunPlan, args: TrainArgs) -> None:
+    """Refuse, before training, names the file system would refuse when the run writes them (a name longer than it
+    holds, a file where the TensorBoard folder goes)."""
+    check_name_lengths(Path(plan.run_name + "_1"), "--run-name")  # SB3 names the TensorBoard run <run-name>_<n>
+    for path, what in (
+        (plan.model_path, "--save-path"),
+        (plan.config_path, "--save-path"),
+        (plan.checkpoint_path, "--save-path"),
+    ):
+        check_name_lengths(path, what)
+    if args.tensorboard_log:
+        folder = Path(args.tensorboard_log)
+        check_name_lengths(folder, "--tensorboard-log")
+        if folder.exists() and not folder.is_dir():
+            raise CLIError(f"--tensorboard-log: {folder} is a file; give a folder (TensorBoard writes one run folder in it)")
+
+
+def check_name_lengths(path: Path, what: str) -> None:
+    """Refuse a path with a component longer than this file system holds (ENAMETOOLONG, NAME_MAX bytes)."""
+    limit = _name_max(path)
+    for part in path.parts:
+        size = len(os.fsencode(part))
+        if size > limit:
+            raise CLIError(f"{what}: the name {shown(part, 60)} is {size} bytes long; names here hold at most {limit}")
+
+
+def _name_max(path: Path) -> int:
+    """NAME_MAX of the file system ``path`` goes on (of its nearest existing folder; 255 where it cannot be read)."""
+    folder = path.absolute()
+    while not os.path.isdir(folder) and folder != folder.parent:  # (os.path does not raise on a too long name)
+        folder = folder.parent
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        return 255
 
 
 def build_model(plan: RunPlan, args: TrainArgs) -> Any:
@@ -435,6 +483,7 @@ def train(args: TrainArgs, command: str | None = None) -> Any:
             "status": status,
             "model_path": str(saved_at),
             "save_error": save_error,
+            **_checkpoint_record(callbacks),
             "tensorboard_run": model.logger.get_dir() if args.tensorboard_log else None,
             "result": {
                 "num_timesteps": int(model.num_timesteps),
