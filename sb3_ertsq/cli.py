@@ -14,6 +14,7 @@ import sys
 import types
 import typing
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, NoReturn
 
 from sb3_ertsq.experiment.hyperparams import (
@@ -197,8 +198,14 @@ SWEEP_DESCRIPTION = (
 
 def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``sweep`` flags (rl-zoo3's names where it has them)."""
-    parser.add_argument("--algo", required=True, choices=list(ALGORITHMS))
-    parser.add_argument("--env", required=True, help="a registered env id")
+    parser.add_argument("--algo", default=None, choices=list(ALGORITHMS), help="the algorithm (required to sweep)")
+    parser.add_argument("--env", default=None, help="a registered env id (required to sweep)")
+    parser.add_argument(
+        "--repair-storage",
+        action="store_true",
+        help="rewrite the journal file (--storage, default <output-dir>/study.log) keeping every complete record, "
+        "the original copied aside, then exit; run it with the study's workers stopped",
+    )
     parser.add_argument("--n-trials", type=int, default=10, help="trials this worker runs")
     parser.add_argument("--max-total-trials", type=int, default=None, help="finished trials of the whole study")
     parser.add_argument("--n-jobs", type=int, default=1, help="trials run at once in this process (threads)")
@@ -233,9 +240,32 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(command_parser=parser)
 
 
+def _repair_storage(namespace: argparse.Namespace) -> int:
+    from sb3_ertsq.experiment.sweep.journal import repair_journal
+    from sb3_ertsq.experiment.sweep.storage import journal_path
+
+    storage = namespace.storage
+    if storage is not None and not storage.endswith(".log"):
+        usage_error(namespace.command_parser, ExperimentError(
+            f"--repair-storage repairs journal files (.log); {storage} is not one (a database keeps its own records)"
+        ))  # fmt: skip
+    try:
+        report = repair_journal(journal_path(storage, Path(namespace.output_dir)))
+    except ExperimentError as error:
+        print(f"{namespace.command_parser.prog}: error: {cut(str(error))}", file=sys.stderr)
+        return 1
+    print(report.summary())
+    return 0
+
+
 def _run_sweep(namespace: argparse.Namespace) -> int:
     from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep
 
+    if namespace.repair_storage:
+        return _repair_storage(namespace)
+    for flag in ("algo", "env"):
+        if getattr(namespace, flag) is None:
+            namespace.command_parser.error(f"the following arguments are required: --{flag}")
     try:
         check_env_id(namespace.env)
         settings = SweepSettings(
@@ -263,6 +293,9 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
         usage_error(namespace.command_parser, error)
     try:
         run_sweep(settings)
+    except ExperimentError as error:  # the study cannot go on (a torn journal): said, without a traceback
+        print(f"{namespace.command_parser.prog}: error: {cut(str(error))}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     return 0

@@ -229,6 +229,30 @@ def test_async_plans_t_updates_per_real_step_and_logs_it(tmp_path):
         assert np.all(np.isfinite(model.q_table)) and np.any(model.q_table != 0)
 
 
+def test_async_planning_never_falls_more_than_the_window_behind():
+    """The rate limiter of async: after every env.step(), the planner has made T planning updates for every real step
+    but the newest planner_window (eq. 13's T per step, at most that far behind). Eight env copies and a slow planner
+    (T = 40) keep the limiter busy; the ring alone (window + n_envs slots) would let the lag reach window + 8."""
+    window, planning_steps = 16, 40
+
+    class Lag(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.lags: list[float] = []
+
+        def _on_step(self) -> bool:
+            counters = self.model.planner_process.counters
+            self.lags.append(int(counters[pk.INSERTED]) - int(counters[pk.PLANNED]) / planning_steps)
+            return True
+
+    lag = Lag()
+    with ERTSQ(vec_env("MazeEnv-v0", 8, 3), seed=3, planning_steps=planning_steps, planner="async",
+               planner_window=window) as model:  # fmt: skip
+        model.learn(4000, callback=lag)
+    assert max(lag.lags) <= window
+    assert max(lag.lags) > window / 2  # the planner was behind: the limit was what held acting back
+
+
 def _column(path: Path, key: str) -> list[str]:
     lines = path.read_text().splitlines()
     index = lines[0].split(",").index(key)

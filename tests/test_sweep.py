@@ -6,6 +6,7 @@ import contextlib
 import csv
 import math
 import os
+import re
 import subprocess
 import sys
 import uuid
@@ -18,6 +19,8 @@ import numpy as np
 import optuna
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from optuna.trial import TrialState
 
 from sb3_ertsq.cli import main
@@ -306,6 +309,82 @@ def test_a_trial_whose_heartbeat_stopped_is_reaped(tmp_path):
     assert len(study.get_trials(states=(TrialState.WAITING,))) == 1  # queued again
 
 
+@pytest.mark.slow
+def test_a_paused_worker_whose_trial_was_taken_drops_it_and_goes_on(tmp_path):
+    """A worker stopped (SIGSTOP, a laptop's suspend) past the grace period has its trial reaped and retried by
+    another; when it resumes it drops that trial with a warning and runs the rest of its --n-trials (exit 0)."""
+    import signal
+    import time
+
+    args = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--n-trials", "2", "--n-timesteps", "400000"]
+    args += ["--n-evaluations", "200", "--output-dir", str(tmp_path), "--study-name", "s"]
+    args += ["--heartbeat-interval", "0.5", "--grace-period", "2"]
+    paused = subprocess.Popen(
+        [sys.executable, str(ROOT / "scripts" / "sweep.py"), *args],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        taken = _wait_running(tmp_path).get_trials(states=(TrialState.RUNNING,))[0]
+        paused.send_signal(signal.SIGSTOP)
+        time.sleep(3)  # silent past the grace period
+        other = SweepSettings("qlearning", "MazeEnv-v0", n_trials=1, n_timesteps=2000, study_name="s",
+                              output_dir=str(tmp_path), heartbeat_interval=0.5, grace_period=2)  # fmt: skip
+        run_sweep(other, log=quiet)  # reaps the paused worker's trial, and runs its retry
+        paused.send_signal(signal.SIGCONT)
+        _, err = paused.communicate(timeout=300)
+    finally:
+        paused.kill()
+    assert paused.returncode == 0, err[-3000:]
+    assert "was taken over by another worker" in err and "goes on with 2 more trial(s)" in err, err[-3000:]
+    assert "Traceback" not in err
+    study = optuna.load_study(study_name="s", storage=journal(tmp_path / "study.log"))
+    trials = {t.number: t for t in study.get_trials()}
+    assert trials[taken.number].state == TrialState.FAIL and trials[taken.number].user_attrs["reaped"]
+    retry = [t for t in trials.values() if t.user_attrs.get("retry_of") == taken.number]
+    assert len(retry) == 1 and retry[0].state == TrialState.COMPLETE
+    # the paused worker's own trials: the taken one, then its two trials (the taken one does not count)
+    own = [t for t in trials.values() if t.user_attrs.get("worker") == trials[taken.number].user_attrs["worker"]]
+    assert sorted(t.state for t in own) == sorted([TrialState.FAIL, TrialState.COMPLETE, TrialState.COMPLETE])
+    assert not study.get_trials(states=(TrialState.RUNNING,))
+
+
+def test_a_pid_is_trusted_only_in_its_own_pid_namespace_and_boot(tmp_path):
+    """A RUNNING trial of a worker on this hostname whose PID does not exist here is reaped at once only when the
+    worker was in this PID namespace and boot; one in another namespace (a container sharing the hostname) lives on
+    while its heartbeat is fresh; one from before the last boot is dead whatever its PID."""
+    import socket
+    import time
+
+    from sb3_ertsq.experiment.sweep import reap_dead_trials
+    from sb3_ertsq.experiment.sweep.storage import BOOT_ID, PID_NAMESPACE
+
+    assert PID_NAMESPACE is not None and BOOT_ID is not None  # Linux: the identities are read
+    gone_pid = 2**22 + 12345  # above Linux's pid_max limit (2**22): no process has it
+    host = socket.gethostname()
+    study = optuna.create_study(study_name="ns", storage=journal(tmp_path / "ns.log"), direction="maximize")
+    cases = {
+        "same namespace": (PID_NAMESPACE, BOOT_ID, True),
+        "another namespace": ("pid:[1]", BOOT_ID, False),
+        "an older version's trial": (None, None, False),
+        "before the last boot": (PID_NAMESPACE, "another-boot", True),
+    }
+    trials = {}
+    for what, (namespace, boot, _) in cases.items():
+        trial = study.ask()
+        trial.suggest_float("learning_rate", 0.1, 1.0)
+        trial.set_user_attr("worker", f"{host}:{gone_pid}")
+        if namespace is not None:
+            trial.set_user_attr("worker_pid_namespace", namespace)
+            trial.set_user_attr("worker_boot_id", boot)
+        trial.set_user_attr("heartbeat", time.time())
+        trials[what] = trial.number
+    reaped = reap_dead_trials(study, grace=60.0, log=quiet)
+    assert sorted(reaped) == sorted(trials[what] for what, (_, _, dead) in cases.items() if dead)
+
+
 def test_ctrl_c_leaves_no_trial_running(tmp_path):
     import signal
 
@@ -315,6 +394,83 @@ def test_ctrl_c_leaves_no_trial_running(tmp_path):
     assert returncode == 130
     states = [t.state for t in study.get_trials()]
     assert TrialState.RUNNING not in states and states == [TrialState.FAIL]
+
+
+# ---------------------------------------------------------------------------------------------- torn journals
+def _sweep_cli(tmp_path: Path, n_trials: int = 1) -> tuple[int, str]:
+    args = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--n-trials", str(n_trials), "--n-timesteps", "2000"]
+    args += ["--n-evaluations", "1", "--output-dir", str(tmp_path), "--study-name", "s"]
+    done = subprocess.run([sys.executable, "-m", "sb3_ertsq.cli", "sweep", *args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    return done.returncode, done.stderr
+
+
+def test_a_torn_journal_is_named_and_repaired_keeping_every_complete_record(tmp_path):
+    """A study.log truncated mid-record (as a full disk leaves it) and then written to by another worker: every later
+    worker exits 1 naming the file and line and the repair, without a traceback; ``--repair-storage`` keeps every
+    complete record (the original copied aside), and the study goes on with its trials."""
+    assert _sweep_cli(tmp_path, n_trials=2)[0] == 0
+    log = tmp_path / "study.log"
+    lines = log.read_bytes().splitlines(keepends=True)
+    log.write_bytes(b"".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])  # the last write cut short
+    _sweep_cli(tmp_path)  # another worker appends after the torn bytes (and fails)
+    for _ in range(2):  # every later worker: the same clear error
+        returncode, err = _sweep_cli(tmp_path)
+        assert returncode == 1 and "Traceback" not in err, err[-2000:]
+        assert re.search(r"study.log: line \d+ is a torn record .* sb3-ertsq sweep --repair-storage --storage", err), err
+    damaged = log.read_bytes()
+    assert main(["sweep", "--repair-storage", "--output-dir", str(tmp_path)]) == 0
+    backups = list(tmp_path.glob("study.log.torn-*"))
+    assert len(backups) == 1 and backups[0].read_bytes() == damaged
+    repaired = log.read_bytes().splitlines()
+    whole_lines = [line for line in damaged.splitlines() if _parses(line)]
+    assert all(line in repaired for line in whole_lines)  # every complete line kept
+    assert len(repaired) >= len(whole_lines)
+    before = optuna.load_study(study_name="s", storage=journal(log)).get_trials()
+    assert before[0].state == TrialState.COMPLETE  # trial 1's last record was the one cut short: it is lost
+    assert _sweep_cli(tmp_path)[0] == 0
+    after = optuna.load_study(study_name="s", storage=journal(log)).get_trials()
+    complete = [t.number for t in after if t.state == TrialState.COMPLETE]
+    assert len(complete) == 1 + sum(t.state == TrialState.COMPLETE for t in before)
+
+
+def _parses(line: bytes) -> bool:
+    import json
+
+    try:
+        return isinstance(json.loads(line), dict)
+    except ValueError:
+        return False
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.dictionaries(st.sampled_from(["a", "b", "c"]), st.integers() | st.text(max_size=5)), min_size=2, max_size=8),
+    st.data(),
+)
+def test_a_repair_keeps_exactly_the_complete_records(tmp_path_factory, records, data):
+    """Property: a journal of records, one of them cut at any byte and the rest appended after it, repairs to the
+    records in order without the cut one; a journal whose last line is a write in progress is not torn."""
+    from sb3_ertsq.experiment.sweep.journal import check_journal, torn_lines
+
+    encoded = [(json_record(k, record)) for k, record in enumerate(records)]
+    cut_at = data.draw(st.integers(0, len(encoded) - 2), label="record cut")
+    cut = data.draw(st.integers(1, len(encoded[cut_at]) - 2), label="byte")
+    path = tmp_path_factory.mktemp("journal") / "study.log"
+    path.write_bytes(b"".join(encoded[:cut_at]) + encoded[cut_at][:cut] + b"".join(encoded[cut_at + 1 :]))
+    kept, torn = torn_lines(path)
+    assert kept == encoded[:cut_at] + encoded[cut_at + 1 :] and [t.number for t in torn] == [cut_at + 1]
+    with pytest.raises(ExperimentError, match=f"line {cut_at + 1} is a torn record"):
+        check_journal(path)
+    path.write_bytes(b"".join(encoded[:-1]) + encoded[-1][: len(encoded[-1]) // 2])  # a write in progress at the end
+    assert torn_lines(path) == (encoded[:-1], [])
+    check_journal(path)
+
+
+def json_record(op_code: int, record: dict) -> bytes:
+    import json
+
+    return json.dumps({"op_code": op_code % 10, **record}, separators=(",", ":")).encode() + b"\n"
 
 
 # ---------------------------------------------------------------------------------------------- PostgreSQL

@@ -15,7 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from sb3_ertsq.experiment.registry import ExperimentError
+from sb3_ertsq.experiment.sweep.journal import check_journal
 from sb3_ertsq.experiment.sweep.settings import SweepSettings
+
+
+def journal_path(storage: str | None, output_dir: Path) -> Path:
+    """The journal file of ``--storage`` (a ``.log`` path, or None: ``<output-dir>/study.log``)."""
+    return output_dir / "study.log" if storage is None else Path(storage)
 
 
 def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_hint: int = 1) -> Any:
@@ -28,8 +34,9 @@ def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_
     from optuna.storages.journal import JournalFileBackend
 
     if storage is None or storage.endswith(".log"):
-        path = output_dir / "study.log" if storage is None else Path(storage)
+        path = journal_path(storage, output_dir)
         path.parent.mkdir(parents=True, exist_ok=True)
+        check_journal(path)
         return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
     if "://" not in storage:
         raise ExperimentError(f"--storage must be a path ending in .log or an Optuna URL (postgresql://...), got {storage!r}")
@@ -120,7 +127,19 @@ def _rdb_storage(url: str, settings: SweepSettings) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------- liveness (journal)
+def _read_identity(path: str) -> str | None:
+    """What a /proc entry says of this process's world (None where there is no /proc: the heartbeat decides alone)."""
+    try:
+        return os.readlink(path) if path.startswith("/proc/self/ns/") else Path(path).read_text().strip()
+    except OSError:
+        return None
+
+
 WORKER = f"{socket.gethostname()}:{os.getpid()}"
+# Where this worker's PID means something: a PID is only looked up by a worker of the same host, boot and PID
+# namespace (a container with host networking shares the hostname, not the PIDs).
+PID_NAMESPACE = _read_identity("/proc/self/ns/pid")
+BOOT_ID = _read_identity("/proc/sys/kernel/random/boot_id")
 
 
 class Heartbeat:
@@ -128,7 +147,8 @@ class Heartbeat:
 
     Optuna's journal storage has no heartbeat of its own: a worker killed mid-trial leaves its trial RUNNING for
     ever. :func:`reap_dead_trials` fails such trials (and queues them again) once their heartbeat is older than the
-    grace period, or at once when their worker was a process of this machine that no longer exists.
+    grace period, or at once when their worker was a process of this machine (same boot and PID namespace) that no
+    longer exists.
     """
 
     def __init__(self, study: Any, interval: float) -> None:
@@ -141,6 +161,8 @@ class Heartbeat:
 
     def add(self, trial: Any) -> None:
         trial.set_user_attr("worker", WORKER)
+        trial.set_user_attr("worker_pid_namespace", PID_NAMESPACE)
+        trial.set_user_attr("worker_boot_id", BOOT_ID)
         trial.set_user_attr("heartbeat", time.time())
         with self.lock:
             self.running.add(trial._trial_id)
@@ -162,10 +184,17 @@ class Heartbeat:
         self.thread.join(timeout=5.0)
 
 
-def _worker_gone(worker: str) -> bool:
-    host, _, pid = worker.rpartition(":")
-    if host != socket.gethostname() or not pid.isdigit():
+def worker_gone(attrs: dict[str, Any]) -> bool:
+    """Whether the worker that wrote these trial attributes is known dead without waiting for its heartbeat: it ran
+    on this host, in this PID namespace, and either before this machine's last boot or as a PID that no longer
+    exists. A worker elsewhere, in another PID namespace, or of an older version that did not say, is not judged by
+    its PID (its heartbeat decides)."""
+    host, _, pid = str(attrs.get("worker", "")).rpartition(":")
+    namespace, boot = attrs.get("worker_pid_namespace"), attrs.get("worker_boot_id")
+    if host != socket.gethostname() or not pid.isdigit() or namespace is None or namespace != PID_NAMESPACE:
         return False
+    if boot is not None and BOOT_ID is not None and boot != BOOT_ID:
+        return True  # the machine rebooted since: every process of then is gone
     try:
         os.kill(int(pid), 0)
     except ProcessLookupError:
@@ -184,7 +213,7 @@ def reap_dead_trials(study: Any, grace: float, log: Callable[[str], None] = prin
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         worker = trial.user_attrs.get("worker")
         beat = trial.user_attrs.get("heartbeat", trial.datetime_start.timestamp() if trial.datetime_start else now)
-        dead = (worker is not None and worker != WORKER and _worker_gone(worker)) or now - beat > grace
+        dead = (worker is not None and worker != WORKER and worker_gone(trial.user_attrs)) or now - beat > grace
         if not dead:
             continue
         reason = f"its worker {worker} died (no heartbeat for {now - beat:.0f} s)"

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -30,10 +31,11 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
 from sb3_ertsq.experiment.registry import ALGORITHMS
+from sb3_ertsq.experiment.sweep.journal import check_journal
 from sb3_ertsq.experiment.sweep.results import write_results
 from sb3_ertsq.experiment.sweep.samplers import sample_params
 from sb3_ertsq.experiment.sweep.settings import SweepSettings
-from sb3_ertsq.experiment.sweep.storage import Heartbeat, rdb_storage, reap_dead_trials, resolve_storage
+from sb3_ertsq.experiment.sweep.storage import Heartbeat, journal_path, rdb_storage, reap_dead_trials, resolve_storage
 
 
 def trial_seed(study_seed: int, trial_number: int) -> int:
@@ -62,18 +64,41 @@ def _pruner(settings: SweepSettings) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------- the objective
+def _trial_pruned() -> type[Exception]:
+    import optuna
+
+    return optuna.TrialPruned
+
+
+class TrialTakenError(_trial_pruned()):  # type: ignore[misc]
+    """This worker's trial was failed and queued again by another worker while this one was silent past the grace
+    period (stopped, suspended): its result would not count, so it is dropped. (A ``TrialPruned`` to Optuna, which
+    then logs one line, no traceback, and refuses to record it: :func:`optimize` goes on.)"""
+
+
+def trial_taken(trial: Any) -> bool:
+    """Whether ``trial`` (this worker's) is no longer RUNNING in the storage: another worker reaped it."""
+    from optuna.trial import TrialState
+
+    return bool(trial.study._storage.get_trial(trial._trial_id).state != TrialState.RUNNING)
+
+
 class _Report(BaseCallback):
-    """Every ``interval`` steps: score the run so far, report it to the trial, stop learning if it is pruned."""
+    """Every ``interval`` steps: score the run so far, report it to the trial, stop learning if it is pruned or if
+    another worker has taken the trial over."""
 
     def __init__(self, trial: Any, interval: int, score: Callable[[], float]) -> None:
         super().__init__()
         self.trial, self.interval, self.score = trial, interval, score
-        self.next_at, self.step, self.pruned, self.last = interval, 0, False, -math.inf
+        self.next_at, self.step, self.pruned, self.taken, self.last = interval, 0, False, False, -math.inf
 
     def _on_step(self) -> bool:
         if self.num_timesteps < self.next_at:
             return True
         self.next_at += self.interval
+        if trial_taken(self.trial):
+            self.taken = True
+            return False
         self.last = self.score()
         self.trial.report(self.last, self.step)
         self.step += 1
@@ -124,13 +149,23 @@ def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, tria
         callbacks.append(report)
     with model:
         model.learn(settings.n_timesteps, callback=callbacks, log_interval=None)
+        if report is not None and report.taken:
+            raise TrialTakenError(f"trial {trial.number} was taken over by another worker")
         if report is not None and report.pruned:
             raise optuna.TrialPruned(f"pruned at evaluation {report.step} with {report.last:g}")
         return score()
 
 
-def objective(settings: SweepSettings, heartbeat: Heartbeat | None = None) -> Callable[[Any], float]:
-    def run(trial: Any) -> float:
+class Objective:
+    """The objective of a sweep's trials; it counts the trials it started and those another worker took over."""
+
+    def __init__(self, settings: SweepSettings, heartbeat: Heartbeat | None = None) -> None:
+        self.settings, self.heartbeat = settings, heartbeat
+        self.started, self.taken = 0, 0
+
+    def __call__(self, trial: Any) -> float:
+        settings, heartbeat = self.settings, self.heartbeat
+        self.started += 1
         # a retried trial keeps the seed of the trial it repeats, so it can finish what that one would have
         seed = trial.user_attrs.get("seed")
         if seed is None:
@@ -141,7 +176,12 @@ def objective(settings: SweepSettings, heartbeat: Heartbeat | None = None) -> Ca
         params = sample_params(trial, settings.algo, settings.search)
         try:
             value = trial_value(settings, params, seed, trial)
+            if trial_taken(trial):  # taken over after its last report
+                raise TrialTakenError(f"trial {trial.number} was taken over by another worker")
         except Exception as error:
+            if isinstance(error, TrialTakenError) or trial_taken(trial):
+                self.taken += 1
+                raise TrialTakenError(f"trial {trial.number} was taken over by another worker") from None
             if type(error).__name__ == "TrialPruned":
                 raise
             trial.set_user_attr("fail_reason", f"{type(error).__name__}: {error}")
@@ -154,7 +194,36 @@ def objective(settings: SweepSettings, heartbeat: Heartbeat | None = None) -> Ca
             raise ValueError(f"trial {trial.number}: the objective is not finite ({value})")
         return value
 
-    return run
+
+def objective(settings: SweepSettings, heartbeat: Heartbeat | None = None) -> Objective:
+    """The objective of the trials of ``settings`` (an :class:`Objective`)."""
+    return Objective(settings, heartbeat)
+
+
+def optimize(study: Any, run: Objective, n_trials: int, n_jobs: int, callbacks: list[Any]) -> None:
+    """``study.optimize`` for ``n_trials`` trials that this worker finishes: a trial another worker took over while
+    this one was paused past the grace period (Optuna then refuses to record it: "Cannot tell a FAIL trial") is
+    dropped with a warning, and the worker goes on with its next trial."""
+    while True:
+        remaining = n_trials - (run.started - run.taken)
+        if remaining <= 0:
+            return
+        taken_before = run.taken
+        try:
+            study.optimize(run, n_trials=remaining, n_jobs=n_jobs, callbacks=callbacks, catch=(Exception,))
+            return
+        except ValueError as error:
+            if run.taken == taken_before or not str(error).startswith("Cannot tell"):
+                raise
+        warnings.warn(
+            f"a trial of this worker was taken over by another worker while this one was silent past the grace period "
+            f"(stopped or suspended); its result is dropped (the retry counts) and this worker goes on with "
+            f"{n_trials - (run.started - run.taken)} more trial(s)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        if any(isinstance(callback, _StopAtTotal) and callback.reached(study) for callback in callbacks):
+            return
 
 
 class _StopAtTotal:
@@ -164,8 +233,11 @@ class _StopAtTotal:
         self.total = total
 
     def __call__(self, study: Any, trial: Any) -> None:
-        if finished_trials(study) >= self.total:
+        if self.reached(study):
             study.stop()
+
+    def reached(self, study: Any) -> bool:
+        return finished_trials(study) >= self.total
 
 
 def finished_trials(study: Any) -> int:
@@ -183,6 +255,21 @@ def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], 
     output = Path(settings.output_dir)
     output.mkdir(parents=True, exist_ok=True)
     storage = resolve_storage(settings.storage, output, settings.n_jobs)
+    journal = isinstance(storage, optuna.storages.JournalStorage)
+    if journal:
+        try:
+            return _run_sweep(settings, storage, output, pruner, log)
+        except ValueError:
+            # Optuna's JSONDecodeError (or "Invalid log format") when another worker tore the journal meanwhile:
+            # said by file and line, with the repair
+            check_journal(journal_path(settings.storage, output))
+            raise
+    return _run_sweep(settings, storage, output, pruner, log)
+
+
+def _run_sweep(settings: SweepSettings, storage: Any, output: Path, pruner: Any, log: Callable[[str], None]) -> Any:
+    import optuna
+
     journal = isinstance(storage, optuna.storages.JournalStorage)
     if not journal:
         storage = rdb_storage(storage, settings)
@@ -213,13 +300,7 @@ def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], 
         callbacks.append(lambda study, trial: reap_dead_trials(study, settings.grace, log))
     heartbeat = Heartbeat(study, settings.heartbeat_interval) if journal else None
     try:
-        study.optimize(
-            objective(settings, heartbeat),
-            n_trials=settings.n_trials,
-            n_jobs=settings.n_jobs,
-            callbacks=callbacks,
-            catch=(Exception,),
-        )
+        optimize(study, objective(settings, heartbeat), settings.n_trials, settings.n_jobs, callbacks)
     finally:
         if heartbeat is not None:
             heartbeat.stop()
