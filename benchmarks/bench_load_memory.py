@@ -8,6 +8,9 @@ of refusing a zip bomb (a small file whose ``data`` member inflates to 1 GiB), a
 
     python benchmarks/bench_load_memory.py            # a model with ~0.5 GB of arrays
     python benchmarks/bench_load_memory.py --quick    # ~20 MB of arrays, for CI's smoke test
+
+To measure another commit, run it from that commit's checkout: ``cd <checkout> && PYTHONPATH=. python
+<this script>`` (the measuring children import the package of their working folder).
 """
 
 from __future__ import annotations
@@ -47,6 +50,8 @@ CHILD = textwrap.dedent(
         outcome = "loaded"
     except DamagedModelFileError as error:
         outcome = "refused: " + str(error)[:120]
+    except Exception as error:  # what an older version raised
+        outcome = f"failed with {type(error).__name__}: " + str(error)[:120]
     seconds = time.perf_counter() - start
     print(f"{status('VmHWM') - before} {seconds} {outcome}")
     """
@@ -101,16 +106,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="a small model and one round (CI's smoke test)")
     parser.add_argument("--rounds", type=int, default=3, help="fresh interpreters per measurement (median reported)")
+    parser.add_argument("--skip-crafted", action="store_true", help="measure the valid model only")
     args = parser.parse_args()
     rounds = 1 if args.quick else args.rounds
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         valid, array_bytes = model_file(folder, 300 if args.quick else 4000)
         warm_up, _ = model_file(folder, 20, name="warm_up")
+        import sb3_ertsq
+
+        print(f"package: {Path(sb3_ertsq.__file__).parent} (the children import the one of their working folder)")
         print(f"model file: {valid.stat().st_size / 1e6:.1f} MB on disk, arrays {array_bytes / 1e6:.1f} MB\n")
-        print("| file | outcome | added peak RSS | x arrays | time (s) |")
+        print("| file | outcome | added peak RSS | x arrays | time (ms) |")
         print("|---|---|---|---|---|")
-        cases = {"valid ERTS-Q model": valid, **({} if args.quick else crafted_files(folder, warm_up))}
+        cases = {"valid ERTS-Q model": valid, **({} if args.quick or args.skip_crafted else crafted_files(folder, warm_up))}
         for what, path in cases.items():
             runs = [measure(path, warm_up) for _ in range(rounds)]
             added = statistics.median(run[0] for run in runs)
@@ -118,7 +127,7 @@ def main() -> None:
             outcome = runs[0][2].split(":")[0]
             ratio = f"{added / array_bytes:.2f}" if outcome == "loaded" else "-"
             size = f"{path.stat().st_size / 1e6:.2f} MB"
-            print(f"| {what} ({size}) | {outcome} | {added / 1e6:.0f} MB | {ratio} | {seconds:.2f} |")
+            print(f"| {what} ({size}) | {outcome} | {added / 1e6:.0f} MB | {ratio} | {seconds * 1000:.0f} |")
 
 
 if __name__ == "__main__":

@@ -72,3 +72,16 @@ def test_gym_envs_quick_run_writes_every_case(tmp_path: Path) -> None:
             assert any(row.startswith(f"| {label}") and f"`{env_id}`" in row for row in rows), (label, env_id)
         assert any(row.startswith("| QLearning fast path / raw `env.step` |") and f"`{env_id}`" in row for row in rows)
     assert "Quick smoke run" in text and text.count("**PASS**") + text.count("**MISS**") == 1
+
+
+@pytest.mark.slow
+def test_load_memory_quick_run_measures_a_load(tmp_path: Path) -> None:
+    """`bench_load_memory.py --quick` exits 0 and reports the load of a valid model: loaded, its peak as a multiple of
+    the arrays' bytes (at least the model's own copy of them)."""
+    script = ROOT / "benchmarks" / "bench_load_memory.py"
+    command = [sys.executable, str(script), "--quick"]
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    row = next(line for line in result.stdout.splitlines() if line.startswith("| valid ERTS-Q model"))
+    cells = [cell.strip() for cell in row.strip("|").split("|")]
+    assert cells[1] == "loaded" and float(cells[3]) >= 0.5

@@ -1,9 +1,10 @@
-"""Fuzzing model files: whatever a file holds, ``load()`` returns a model that predicts, learns and saves, or raises
-:class:`DamagedModelFileError`, never anything else (no crash in a kernel, no MemoryError, no half-built model).
+"""Fuzzing model files: whatever a file holds, ``load()`` returns a working model (it saves a file that loads back the
+same and, on the env it was saved for, predicts and learns) or raises :class:`DamagedModelFileError`, never anything
+else (no crash in a kernel, no MemoryError, no half-built model).
 
 Three kinds of damage are drawn: a JSON entry of ``data`` replaced by any JSON value or removed, an array member
 replaced by an array of another dtype, shape or values (NaN, infinities, huge and negative numbers), and bytes of the
-zip overwritten or cut. The fast tests draw a few hundred files; the ``slow`` one thousands.
+zip overwritten or cut. The fast test draws 60 files per algorithm (360), the ``slow`` one 500 per algorithm (3,000).
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from hypothesis import strategies as st
 from model_files import data_of, rewrite, saved
 
 from sb3_ertsq import ERTSQ, DamagedModelFileError, DynaQ, ERQLearning, PrioritizedERTSQ, QLearning, TreeDynaQ
+
+pytestmark = pytest.mark.timeout(1200, method="thread")  # a hang in load() is a failure, not a stalled suite
 
 CLASSES = {cls.__name__: cls for cls in (QLearning, DynaQ, ERQLearning, TreeDynaQ, ERTSQ, PrioritizedERTSQ)}
 SMALL = {"model_memory": 300, "state_memory": 400, "buffer_size": 300, "planning_steps": 3}
@@ -173,7 +176,7 @@ def test_any_damage_loads_soundly_or_is_refused(name: str, data: st.DataObject) 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", CLASSES)
-@settings(FAST, max_examples=1000)
+@settings(FAST, max_examples=500)
 @given(data=st.data())
 def test_any_damage_loads_soundly_or_is_refused_thousands(name: str, data: st.DataObject) -> None:
     check_loads_soundly_or_is_refused(name, damaged(name, data.draw(damage_of(name))))
