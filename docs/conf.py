@@ -26,6 +26,8 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
+    # MathJax shipped with the site (not loaded from a CDN): the equations render offline
+    "sphinx-mathjax-offline",  # (the module name of the sphinx-mathjax-offline package)
     "sphinx.ext.viewcode",
     "sb3_ertsq_docs",
 ]

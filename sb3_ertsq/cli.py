@@ -20,7 +20,7 @@ from typing import Any, NoReturn
 from sb3_ertsq.experiment.hyperparams import (
     parse_overrides,
 )
-from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError, algorithm_class
+from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError, load_model
 from sb3_ertsq.experiment.train import CLIError, TrainArgs, check_env_id, train
 
 TRAIN_DESCRIPTION = (
@@ -110,7 +110,7 @@ def add_plot_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--labels", nargs="+", default=None, help="one name per folder (default: the folder names)")
     parser.add_argument("--tree", default=None, metavar="MODEL", help="a saved model: draw its partition and greedy policy")
     parser.add_argument("--algo", default=None, choices=list(ALGORITHMS), help="with --tree: the model's algorithm")
-    parser.add_argument("--env", default=None, help="with --tree: the env (arrows for the built-in envs' actions)")
+    parser.add_argument("--env", default=None, help="with --tree: the env to draw (default: the model's own)")
     parser.add_argument("-o", "--out", required=True, help="the PNG to write")
     parser.set_defaults(command_parser=parser)
 
@@ -125,7 +125,7 @@ def _run_plot(namespace: argparse.Namespace) -> int:
         parser.error("give run folders with -f, or a model with --tree")
     try:
         if namespace.tree is not None:
-            plot_tree(algorithm_class(namespace.algo).load(namespace.tree), namespace.out, env_id=namespace.env)
+            plot_tree(load_model(namespace.algo, namespace.tree), namespace.out, env_id=namespace.env)
         else:
             curves = plot_curves(
                 namespace.folders, namespace.out, namespace.x, namespace.y, namespace.window, namespace.labels
@@ -159,6 +159,11 @@ def add_enjoy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", default=None, metavar="OUT.gif", help="write the frames as an animated GIF")
     parser.add_argument("--show-tree", action="store_true", help="maze: draw the model's tree leaves under the path")
     parser.add_argument("--frame-skip", type=int, default=1, help="record every k-th frame (smaller GIFs)")
+    parser.add_argument(
+        "--allow-other-env",
+        action="store_true",
+        help="run the model on --env though it learned on another env (the spaces must still match)",
+    )
     parser.set_defaults(command_parser=parser)
 
 
@@ -181,6 +186,7 @@ def _run_enjoy(namespace: argparse.Namespace) -> int:
                 record=namespace.record,
                 show_tree=namespace.show_tree,
                 frame_skip=namespace.frame_skip,
+                allow_other_env=namespace.allow_other_env,
             )
         )
     except (CLIError, ExperimentError) as error:
@@ -205,6 +211,12 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="rewrite the journal file (--storage, default <output-dir>/study.log) keeping every complete record, "
         "the original copied aside, then exit; run it with the study's workers stopped",
+    )
+    parser.add_argument(
+        "--continue",
+        dest="continue_study",
+        action="store_true",
+        help="go on with a study whose trials ran with another budget, evaluation, seed, -p or search space",
     )
     parser.add_argument("--n-trials", type=int, default=10, help="trials this worker runs")
     parser.add_argument("--max-total-trials", type=int, default=None, help="finished trials of the whole study")
@@ -260,6 +272,7 @@ def _repair_storage(namespace: argparse.Namespace) -> int:
 
 def _run_sweep(namespace: argparse.Namespace) -> int:
     from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep
+    from sb3_ertsq.experiment.sweep.study import StudySettingsError
 
     if namespace.repair_storage:
         return _repair_storage(namespace)
@@ -288,11 +301,14 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
             search=parse_overrides(namespace.search),
             heartbeat_interval=namespace.heartbeat_interval,
             grace_period=namespace.grace_period,
+            continue_study=namespace.continue_study,
         )
     except (CLIError, ExperimentError) as error:
         usage_error(namespace.command_parser, error)
     try:
         run_sweep(settings)
+    except StudySettingsError as error:
+        usage_error(namespace.command_parser, error)
     except ExperimentError as error:  # the study cannot go on (a torn journal): said, without a traceback
         print(f"{namespace.command_parser.prog}: error: {cut(str(error))}", file=sys.stderr)
         return 1
@@ -324,7 +340,7 @@ def _run_train(parser: argparse.ArgumentParser, namespace: argparse.Namespace, c
     try:
         train(TrainArgs(**values), command=command)
     except ExperimentError as error:
-        parser.exit(2, f"{parser.prog}: error: {cut(str(error))}\n")
+        usage_error(parser, error)
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
     return 0

@@ -95,7 +95,7 @@ def test_gymnasium_envs(algo, env_id, kwargs):
     """Any Box-observation, Discrete-action gymnasium env works given discretizer settings."""
     model = algo(env_id, seed=0, **kwargs)
     model.learn(300)
-    n_cells = int(np.prod(np.broadcast_to(kwargs["bins"], model.observation_space["state"].shape)))
+    n_cells = int(np.prod(np.broadcast_to(kwargs["bins"], model.observation_space.shape)))
     assert model.q_table.shape == (n_cells, model.action_space.n)
 
 
@@ -149,12 +149,47 @@ def test_progress_bar_and_reset_num_timesteps(algo):
     assert model.num_timesteps == 300
 
 
+def _env_kinds() -> dict[str, tuple[object, gym.spaces.Space]]:
+    """Each kind of env a model takes, with the observation space its user sees."""
+    from sb3_ertsq import DiscretizeObservation
+
+    car, cart = gym.make("MountainCar-v0"), gym.make("CartPole-v1")
+    discretized = make_vec_env("MountainCar-v0", 2, wrapper_class=DiscretizeObservation, wrapper_kwargs={"bins": 5})
+    return {
+        "a built-in id": ("MazeEnv-v0", gym.make("MazeEnv-v0").observation_space),
+        "a gymnasium env": (car, car.observation_space),
+        "a VecEnv": (make_vec_env("MountainCar-v0", 2), car.observation_space),
+        "a vector env": (gym.make_vec("CartPole-v1", 2, vectorization_mode="sync"), cart.observation_space),
+        "a discretized VecEnv": (discretized, discretized.observation_space),
+    }
+
+
+@pytest.mark.parametrize("kind", list(_env_kinds()))
+def test_the_models_observation_space_is_the_envs(algo, kind, tmp_path):
+    """``model.observation_space == env.observation_space`` (as for every SB3 algorithm), kept by save/load and by
+    set_env; the table's discretized space ``{"state", "cell"}`` is ``model.discretized_observation_space``."""
+    env, space = _env_kinds()[kind]
+    bounds = ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]) if "vector" in kind else None
+    model = algo(env, seed=0, bins=None if "discretized" in kind else 5, bounds=bounds)
+    assert model.observation_space == space and model.observation_space.dtype == space.dtype
+    assert set(model.discretized_observation_space.spaces) == {"state", "cell"}
+    assert model.policy.observation_space == model.discretized_observation_space
+    assert model.env_id == ("MazeEnv-v0" if "built-in" in kind else "CartPole-v1" if "vector" in kind else "MountainCar-v0")
+    model.learn(100)
+    model.save(tmp_path / "model")
+    loaded = type(model).load(tmp_path / "model")
+    assert loaded.observation_space == space and loaded.env_id == model.env_id
+    assert loaded.discretized_observation_space == model.discretized_observation_space
+    model.set_env(model.get_env())
+    assert model.observation_space == space
+
+
 @pytest.mark.parametrize("env_id", BUILT_IN)
 def test_predict_shapes_and_evaluate(algo, env_id):
     """predict takes single and batched continuous states and discretized pairs; evaluate_policy runs."""
     model = algo(env_id, seed=0)
     model.learn(500)
-    d = model.observation_space["state"].shape[0]
+    d = model.observation_space.shape[0]
     single, _ = model.predict(np.zeros(d), deterministic=True)
     assert single.shape == ()
     batch, _ = model.predict(np.zeros((5, d)), deterministic=True)

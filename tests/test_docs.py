@@ -31,6 +31,7 @@ NOT_RUN = {
     "make test": "the test command CI itself runs",
     "make docs": "test_site_builds_without_warnings builds the site as `make docs` does",
     "pip install": "CI installs the project and its extras from pyproject.toml (`make install`)",
+    "python -m build": "CI builds the sdist and the wheel and installs the wheel with each extra (.ci/check_install.sh)",
     "tensorboard --logdir": "a server that runs until stopped; tests/test_tensorboard_server.py starts one on a run folder",
     "python scripts/reproduce_paper.py": "3-6 minutes; its --quick mode runs in tests/test_reproduce_paper.py",
     "python benchmarks/bench_speed.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
@@ -105,6 +106,22 @@ def test_site_builds_without_warnings(site: Path) -> None:
     assert "exploration_weight" in ertsq and "λ (eq. 13)" in ertsq, "the ERTSQ page lacks its parameter table"
     cli = (site / "cli.html").read_text(encoding="utf-8")
     assert "--n-timesteps" in cli and "--record" in cli, "the command line page lacks the commands' --help"
+    quickstart = (site / "quickstart.html").read_text(encoding="utf-8")
+    assert "maze_agent.gif" in quickstart and (site / "_images" / "maze_agent.gif").is_file(), "the README's GIF"
+
+
+def test_the_site_loads_nothing_from_the_network(site: Path) -> None:
+    """Every script and stylesheet of every page (MathJax included) is a file of the site: it renders offline."""
+    remote = []
+    for page in site.rglob("*.html"):
+        text = page.read_text(encoding="utf-8")
+        remote += [
+            f"{page.relative_to(site)}: {url}"
+            for url in re.findall(r'<(?:script|link)[^>]+(?:src|href)="(https?://[^"]+)"', text)
+        ]
+    assert not remote, "loaded from the network:\n" + "\n".join(remote[:10])
+    math = (site / "algorithms" / "ertsq.html").read_text(encoding="utf-8")
+    assert re.search(r'<script[^>]+src="[^"]*mathjax[^"]*"', math, re.I), "the equations' MathJax is not on the page"
 
 
 class _Links(html.parser.HTMLParser):
@@ -254,3 +271,57 @@ def test_examples_run(page: Path, tmp_path: Path) -> None:
         assert result.returncode == 0, (
             f"{page_id(page)}: example {k} ({kind}) fails:\n{text}\n{result.stdout[-3000:]}\n{result.stderr[-4000:]}"
         )
+
+
+# The flags of the documented commands that name what they write, and the files each writes there.
+OUTPUT_FLAGS = {
+    "--save-path": (".zip", ".config.yml", ".checkpoint.zip"),
+    "-o": ("",),
+    "--out": ("",),
+    "--record": ("",),
+    "--output-dir": ("/study.log", "/trials.csv"),
+    "--tensorboard-log": ("/run_1/events.out",),
+}
+
+
+def shell_lines(markdown: str) -> list[str]:
+    """The lines of a page's shell code blocks (```bash, ```sh, ```console or unlabelled), fence by fence."""
+    lines, language = [], None
+    for line in markdown.splitlines():
+        if line.lstrip().startswith("```"):
+            language = line.strip()[3:].strip() if language is None else None
+            continue
+        if language in ("bash", "sh", "console", ""):
+            lines.append(line)
+    return lines
+
+
+def documented_outputs() -> set[str]:
+    """The files that the commands of the README and the docs write in the working folder (paths as given)."""
+    outputs = set()
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    for page in pages:
+        for line in shell_lines(page.read_text()):
+            words = line.split()
+            if not words or not re.search(r"sb3-ertsq$|^python$", words[0].rsplit("/", 1)[-1]):
+                continue
+            for flag, suffixes in OUTPUT_FLAGS.items():
+                for k, word in enumerate(words[:-1]):
+                    if word == flag and not words[k + 1].startswith("-"):
+                        outputs.update(words[k + 1].rstrip("/") + suffix for suffix in suffixes)
+            if words[1:2] == ["train"] and "--save-path" not in words and "sb3-ertsq" in words[0]:
+                outputs.add("models/run/model.zip")  # train's default save path
+    return {path for path in outputs if not path.startswith(("/", "$", "<"))}
+
+
+def test_what_the_documented_commands_write_is_ignored_by_git() -> None:
+    """Running the README's or the docs' commands in a checkout leaves nothing for ``git status`` to show."""
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    tracked = set(subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split())
+    outputs = documented_outputs() - tracked  # the docs' own pictures are regenerated on purpose, and committed
+    assert {"runs/ertsq_maze.zip", "maze.gif", "curves.png", "tree.png", "sweeps/study.log"} <= outputs
+    result = subprocess.run(["git", "check-ignore", "--no-index", "--verbose", "--non-matching", *sorted(outputs)],
+                            cwd=ROOT, capture_output=True, text=True)  # fmt: skip
+    not_ignored = [line.split("\t")[-1] for line in result.stdout.splitlines() if line.startswith("::")]
+    assert not not_ignored, f"written by documented commands but not in .gitignore: {not_ignored}"

@@ -93,6 +93,48 @@ def test_stochastic_actions_and_bad_requests(maze_model: Path, tmp_path: Path) -
         main(["enjoy", "--algo", "ertsq", "--env", MAZE, "-f", str(tmp_path / "nothing")])
 
 
+@pytest.mark.filterwarnings("ignore:.*CartPole-v0 is out of date")
+def test_a_model_is_refused_on_another_env_or_by_another_algorithm(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Usage errors with the usage line, naming what the file holds and what was asked (never a traceback, never a
+    silent run): another env id (--allow-other-env runs it where the spaces are the model's), other spaces, another
+    --algo."""
+    bounds = ([-2.4, -3.0, -0.21, -3.0], [2.4, 3.0, 0.21, 3.0])
+    QLearning("CartPole-v1", seed=0, bins=4, bounds=bounds).learn(300).save(tmp_path / "cart")
+    base = ["enjoy", "-f", str(tmp_path / "cart"), "-n", "20", "--no-render"]
+    refusals = {
+        ("--algo", "qlearning", "--env", "CartPole-v0"): "learned on CartPole-v1, not on CartPole-v0: pass --env CartPole-v1",
+        ("--algo", "qlearning", "--env", "CartPole-v0", "--allow-other-env"): None,
+        ("--algo", "qlearning", "--env", "MountainCar-v0", "--allow-other-env"): "MountainCar-v0's spaces",
+        ("--algo", "ertsq", "--env", "CartPole-v1"): "holds a model of QLearning, not of ERTSQ (--algo ertsq): pass --algo q",
+    }  # fmt: skip
+    for args, message in refusals.items():
+        if message is None:
+            assert main([*base, *args]) == 0
+            continue
+        with pytest.raises(SystemExit) as refused:
+            main([*base, *args])
+        error = capsys.readouterr().err
+        assert refused.value.code == 2 and "usage: sb3-ertsq enjoy" in error and message in error, error
+        assert "Traceback" not in error
+
+
+def test_without_a_window_enjoy_says_that_nothing_is_drawn(
+    maze_model: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Rendering asked for (no --no-render) where nothing can be drawn: said once, with what to pass instead."""
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    QLearning("MountainCar-v0", seed=0, bins=8).learn(300).save(tmp_path / "car")
+    for env_id, folder, why in (("MountainCar-v0", tmp_path / "car", "no display"), (MAZE, maze_model, "it has no window")):
+        assert main(["enjoy", "--algo", "qlearning" if folder != maze_model else "ertsq", "--env", env_id,
+                     "-f", str(folder), "-n", "5"]) == 0  # fmt: skip
+        out = capsys.readouterr().out
+        assert f"{env_id}: nothing is drawn ({why}); pass --record out.gif" in out, out
+        assert main(["enjoy", "--algo", "qlearning" if folder != maze_model else "ertsq", "--env", env_id,
+                     "-f", str(folder), "-n", "5", "--no-render"]) == 0  # fmt: skip
+        assert "nothing is drawn" not in capsys.readouterr().out
+
+
 def test_a_gymnasium_env_model_runs(tmp_path: Path) -> None:
     QLearning("MountainCar-v0", seed=0, bins=8).learn(3_000).save(tmp_path / "car")
     episodes = enjoy(

@@ -76,3 +76,29 @@ with sb3_ertsq.ERTSQ("MazeEnv-v0", seed=0, planner="lockstep", **settings) as mo
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["True", "True"]
+
+
+# what the extras add (pyproject.toml): a module of the base install may import them only where they are used
+EXTRAS_ONLY = ("optuna", "psycopg", "rl_zoo3", "sphinx", "myst_parser", "seaborn")
+
+
+def test_every_module_but_the_zoos_imports_without_the_extras() -> None:
+    """``pip install sb3_ertsq`` alone: every module (but ``sb3_ertsq.zoo``, the zoo extra's) imports with the
+    extras' packages made unimportable, so the base install's CLI, docs and API never need them to start."""
+    script = f"""
+import importlib, importlib.abc, pkgutil, sys
+class Refuse(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in {EXTRAS_ONLY!r}:
+            raise ModuleNotFoundError(f"No module named {{name!r}} (an extra's)")
+sys.meta_path.insert(0, Refuse())
+import sb3_ertsq
+names = [m.name for m in pkgutil.walk_packages(sb3_ertsq.__path__, 'sb3_ertsq.')
+         if not m.name.startswith('sb3_ertsq.zoo') and not m.name.endswith('__main__')]
+for name in names:
+    importlib.import_module(name)
+print(len(names))
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert int(result.stdout) > 50

@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_ertsq import ERTSQ, QLearning
 from sb3_ertsq.cli import main
-from sb3_ertsq.experiment.plot import aggregate, find_runs, plot_curves, read_monitor
+from sb3_ertsq.experiment.plot import aggregate, curves_title, find_runs, plot_curves, plot_tree, read_monitor
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -71,12 +71,38 @@ def test_tensorboard_curves_and_the_command(tmp_path: Path, capsys: pytest.Captu
         main(["plot", "--out", str(out)])
 
 
-def test_tree_plot_shows_the_greedy_policy(tmp_path: Path) -> None:
-    ERTSQ("MazeEnv-v0", seed=0).learn(20_000).save(tmp_path / "maze")
+def test_one_run_is_not_called_a_mean_with_a_band() -> None:
+    assert curves_title([1]) == curves_title([1, 1]) == "1 run per curve (no band)"
+    assert curves_title([3, 3]) == "mean over 3 runs, 95% band"
+    assert curves_title([1, 4]) == "mean over runs, 95% band (none for a curve of 1 run)"
+
+
+def _pixels_near(path: Path, colour: tuple[int, int, int], tolerance: int = 6) -> int:
+    with Image.open(path) as image:
+        rgb = np.asarray(image.convert("RGB"), dtype=np.int64)
+    return int(np.all(np.abs(rgb - np.array(colour)) <= tolerance, axis=-1).sum())
+
+
+def test_tree_plot_shows_the_greedy_policy_over_the_env(tmp_path: Path) -> None:
+    """A colour per action with a legend naming the actions, blank cells where no action is preferred, the leaves,
+    and the maze drawn in (its walls solid: no cell colour is that dark) for the model's own env."""
+    model = ERTSQ("MazeEnv-v0", seed=0).learn(20_000)
+    model.save(tmp_path / "maze")
     out = tmp_path / "tree.png"
-    assert main(["plot", "--tree", str(tmp_path / "maze.zip"), "--algo", "ertsq", "--env", "MazeEnv-v0", "-o", str(out)]) == 0
+    assert main(["plot", "--tree", str(tmp_path / "maze.zip"), "--algo", "ertsq", "-o", str(out)]) == 0
     with Image.open(out) as image:
-        assert image.size == (600, 600)
+        assert image.size == (650, 700)
+    drawn = plot_tree(model, str(out))
+    q = model.policy.q_table
+    untouched = int(np.sum(q.max(axis=1) == q.min(axis=1)))
+    assert drawn.env_id == "MazeEnv-v0" and drawn.greedy.shape == (60, 60)
+    assert drawn.legend == ["up", "down", "left", "right", f"no preference ({untouched} cells)",
+                            f"tree leaf ({model.tree_model.n_leaves})"]  # fmt: skip
+    walls = _pixels_near(out, (38, 38, 38))  # matplotlib's "0.15"
+    assert walls > 5_000, walls
+    plain = plot_tree(model, str(tmp_path / "plain.png"), env_id="SomethingElse-v0")
+    assert plain.env_id is None and plain.legend[:4] == ["action 0", "action 1", "action 2", "action 3"]
+    assert _pixels_near(tmp_path / "plain.png", (38, 38, 38)) < walls / 20
     with pytest.raises(SystemExit):  # 4-D CartPole has no 2-D picture
         bounds = ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5])
         QLearning("CartPole-v1", bins=4, bounds=bounds).save(tmp_path / "pole")

@@ -84,6 +84,35 @@ def test_rerunning_the_command_resumes_the_study_within_the_total_budget(tmp_pat
     assert len(study.get_trials()) == 3
 
 
+@pytest.mark.parametrize(
+    ("changed", "named"),
+    [
+        (["--n-timesteps", "3000"], "--n-timesteps 2000 (now 3000)"),
+        (["-p", "bins=20"], '-p {} (now {"bins": 20})'),
+        (["--search", "bins=[6, 10]"], "--search"),
+        (["--seed", "5"], "--seed 0 (now 5)"),
+    ],
+)
+def test_a_study_run_again_with_other_settings_is_refused_unless_continued(tmp_path, capsys, changed, named):
+    """Its trials would mix two budgets or search spaces: refused as a usage error naming what differs, before any
+    trial runs; --continue goes on (the study keeps its first record); the first settings go on without a word."""
+    args = ["sweep", "--algo", "qlearning", "--env", "MazeEnv-v0", "--n-timesteps", "2000", "--n-evaluations", "1"]
+    args += ["--output-dir", str(tmp_path), "--n-trials", "1"]
+    assert main(args) == 0
+    with pytest.raises(SystemExit) as refused:
+        main([*args, *changed])
+    assert refused.value.code == 2
+    error = capsys.readouterr().err
+    assert "usage: sb3-ertsq sweep" in error and named in error and "--continue" in error, error
+    study = optuna.load_study(study_name="qlearning_MazeEnv-v0", storage=journal(tmp_path / "study.log"))
+    assert len(study.get_trials()) == 1
+    assert main([*args, *changed, "--continue"]) == 0
+    assert named in capsys.readouterr().out
+    assert main(args) == 0
+    assert len(study.get_trials()) == 3
+    assert study.user_attrs["sb3_ertsq_study_settings"]["n_timesteps"] == 2000
+
+
 def test_a_pruner_that_always_prunes_prunes_every_trial(tmp_path):
     settings = SweepSettings("dynaq", "MazeEnv-v0", n_trials=2, n_timesteps=2_000, n_evaluations=4, output_dir=str(tmp_path))
     study = run_sweep(settings, pruner=optuna.pruners.ThresholdPruner(lower=math.inf), log=quiet)
@@ -476,9 +505,25 @@ def json_record(op_code: int, record: dict) -> bytes:
 # ---------------------------------------------------------------------------------------------- PostgreSQL
 # .ci/run starts a real server (.ci/postgres.sh) and exports its URL; elsewhere these tests say why they skip.
 POSTGRES = os.environ.get("SB3_ERTSQ_TEST_POSTGRES")
-needs_postgres = pytest.mark.skipif(
+_skip_without_postgres = pytest.mark.skipif(
     POSTGRES is None, reason="no PostgreSQL server: set SB3_ERTSQ_TEST_POSTGRES (bash .ci/postgres.sh starts one)"
 )
+
+
+def needs_postgres(test: Any) -> Any:
+    """Marks a test ``postgres`` (``pytest -m postgres`` selects it) and skips it, saying why, without a server."""
+    return pytest.mark.postgres(_skip_without_postgres(test))
+
+
+def test_the_postgres_marker_selects_the_postgresql_tests() -> None:
+    """``pytest -m postgres`` selects exactly the tests that need the server (the marker's help names its variable)."""
+    done = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "postgres", "-p", "no:cacheprovider",
+                           str(Path(__file__))], capture_output=True, text=True, cwd=ROOT, timeout=120)  # fmt: skip
+    selected = [line for line in done.stdout.splitlines() if "::" in line]
+    decorated = re.findall(r"^@needs_postgres$", Path(__file__).read_text(), re.M)
+    assert len(selected) == len(decorated) >= 3, done.stdout[-2000:]
+    markers = subprocess.run([sys.executable, "-m", "pytest", "--markers"], capture_output=True, text=True, cwd=ROOT)
+    assert "@pytest.mark.postgres: needs a PostgreSQL server (SB3_ERTSQ_TEST_POSTGRES" in markers.stdout
 
 
 def pg_trials(name: str) -> list:

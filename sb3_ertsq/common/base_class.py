@@ -37,7 +37,14 @@ from sb3_ertsq.common.kernels import (
     epsilon_greedy,
     step_fault_message,
 )
-from sb3_ertsq.common.model_file import DamagedModelFileError, ModelFile, from_json, read_model_file, write_model_file
+from sb3_ertsq.common.model_file import (
+    DamagedModelFileError,
+    ModelFile,
+    WrongAlgorithmError,
+    from_json,
+    read_model_file,
+    write_model_file,
+)
 from sb3_ertsq.common.policies import ArrayBank, TabularPolicy
 from sb3_ertsq.common.schedules import (
     SCHEDULE_REFRESH_STEPS,
@@ -58,7 +65,7 @@ from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
 from sb3_ertsq.representation.uniform_grid import Bounds, UniformGrid
 from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
 from sb3_ertsq.vec_env.transitions import TransitionSource, VecEnvTransitions
-from sb3_ertsq.vec_env.util import describe_env, max_episode_steps
+from sb3_ertsq.vec_env.util import describe_env, env_id_of, env_observation_space, max_episode_steps
 
 SelfTabularAlgorithm = TypeVar("SelfTabularAlgorithm", bound="TabularAlgorithm")
 ComponentT = TypeVar("ComponentT", bound=ModelComponent)
@@ -171,8 +178,10 @@ class TabularAlgorithm(BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(gym.spaces.Discrete,),
         )
+        self.env_id: str | None = None
         if grid is not None:
             self._set_grid(grid)
+            self._adopt_spaces(env)  # type: ignore[arg-type]
         self._transient_reset()
         self._update_schedules()
         if _init_setup_model:
@@ -190,6 +199,18 @@ class TabularAlgorithm(BaseAlgorithm):
         """The grid of discrete(·) this model's Q-table is indexed by."""
         return UniformGrid(self._grid_bins, self._grid_low, self._grid_high)
 
+    def _adopt_spaces(self, venv: VecEnv) -> None:
+        """The model's spaces are its env's own, as SB3 users expect (``model.observation_space ==
+        env.observation_space``); the discretized space ``{"state", "cell"}`` of the table is the policy's."""
+        self._discretized_space = venv.observation_space
+        self.observation_space = env_observation_space(venv)
+        self.env_id = env_id_of(venv)
+
+    @property
+    def discretized_observation_space(self) -> gym.spaces.Dict:
+        """The observations of the env after discrete(·): ``{"state": Box (float64), "cell": Discrete(n_cells)}``."""
+        return self._discretized_space  # type: ignore[return-value]
+
     def _transient_reset(self) -> None:
         self._source: TransitionSource | None = None
         self._source_env: VecEnv | None = None
@@ -204,7 +225,7 @@ class TabularAlgorithm(BaseAlgorithm):
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(  # type: ignore[assignment]
-            self.observation_space,
+            self._discretized_space,
             self.action_space,
             grid_bins=self._grid_bins,
             grid_low=self._grid_low,
@@ -605,7 +626,7 @@ class TabularAlgorithm(BaseAlgorithm):
         """
         venv, _ = make_discretized_vec_env(env, grid=self.grid)
         for what, theirs, ours in (
-            ("observation space", venv.observation_space, self.observation_space),
+            ("observation space", venv.observation_space, self._discretized_space),
             ("action space", venv.action_space, self.action_space),
         ):
             if theirs != ours:
@@ -615,6 +636,7 @@ class TabularAlgorithm(BaseAlgorithm):
             self._last_obs = None
         self.n_envs = venv.num_envs
         self.env = venv
+        self._adopt_spaces(venv)
         self._transient_reset()
 
     # ------------------------------------------------------------------ persistence
@@ -695,7 +717,7 @@ class TabularAlgorithm(BaseAlgorithm):
         """A model from ``file``: arguments validated by the constructor, arrays checked, then copied in."""
         algorithm = file.data.get("algorithm_name" if file.legacy else "algorithm")
         if algorithm != cls.__name__:
-            raise DamagedModelFileError(f"{origin} does not hold a {cls.__name__} model (it holds {algorithm!r})")
+            raise WrongAlgorithmError(origin, cls.__name__, algorithm)
         arguments = from_json(save_util.saved_arguments(cls, file, origin))
         try:
             cls(env=None, _init_setup_model=False, **arguments)
@@ -705,8 +727,10 @@ class TabularAlgorithm(BaseAlgorithm):
         model = cls(env=None, _init_setup_model=False, **{**arguments, **overrides})
         grid = save_util.saved_grid(file, origin)
         model._set_grid(grid)
-        model.observation_space, model.action_space = save_util.saved_spaces(file, grid, origin)
+        model._discretized_space, model.action_space = save_util.saved_spaces(file, grid, origin)
         model._check_spaces_against_grid(origin)
+        model.observation_space = save_util.saved_env_space(file, model._discretized_space, origin)
+        model.env_id = save_util.saved_env_id(file, origin)
         save_util.restore_counters(model, file, origin)
         model._update_schedules()  # β and ε where the saved progress left them
         q_table = file.arrays["policy"].get("q_table")
@@ -764,7 +788,7 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _check_spaces_against_grid(self, origin: str) -> None:
         """The saved spaces must fit the grid and the Q-table (a file whose parts disagree is damaged)."""
-        grid, observation, action = self.grid, self.observation_space, self.action_space
+        grid, observation, action = self.grid, self._discretized_space, self.action_space
         fits = (
             isinstance(action, gym.spaces.Discrete)
             and int(action.start) == 0

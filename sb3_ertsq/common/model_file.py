@@ -78,6 +78,14 @@ class DamagedModelFileError(ValueError):
     """A model file that is truncated, corrupted, holds pickled data, or holds arrays that break the model's invariants."""
 
 
+class WrongAlgorithmError(DamagedModelFileError):
+    """A sound model file of another algorithm than the class asked to load it (``held``: the class name it holds)."""
+
+    def __init__(self, origin: str, expected: str, held: Any) -> None:
+        super().__init__(f"{origin} does not hold a {expected} model (it holds {held!r})")
+        self.expected, self.held = expected, held
+
+
 @dataclass
 class ModelFile:
     """What a model file holds: its JSON ``data`` and its arrays by group and name."""

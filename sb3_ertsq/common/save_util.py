@@ -32,7 +32,7 @@ from sb3_ertsq.common.model_file import (
 from sb3_ertsq.common.schedules import schedule_from_json, schedule_to_json
 from sb3_ertsq.core.rng import RNG_STATE_SIZE
 from sb3_ertsq.core.validation import shown
-from sb3_ertsq.representation.discretize import discretized_space
+from sb3_ertsq.representation.discretize import STATE_KEY, discretized_space
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 
 # Constructor parameters that are not saved: what to learn from, and how to build it.
@@ -78,7 +78,10 @@ def file_data(model: BaseAlgorithm, grid: UniformGrid) -> dict[str, Any]:
         "algorithm": type(model).__name__,
         "arguments": constructor_arguments(model),
         "grid": {"bins": grid.bins.tolist(), "low": grid.low.tolist(), "high": grid.high.tolist()},
-        "observation_space": space_to_json(model.observation_space),
+        "observation_space": space_to_json(model.discretized_observation_space),  # type: ignore[attr-defined]
+        # the env's own space (model.observation_space) and its id where it has one (older files: neither)
+        "env_observation_space": space_to_json(model.observation_space),
+        "env_id": model.env_id,  # type: ignore[attr-defined]
         "action_space": space_to_json(model.action_space),
         "counters": {name: getattr(model, name) for name in COUNTERS},
         "progress_remaining": model._current_progress_remaining,
@@ -164,6 +167,36 @@ def saved_spaces(file: ModelFile, grid: UniformGrid, origin: str) -> tuple[space
         return space_from_json(file.data["observation_space"]), space_from_json(file.data["action_space"])
     except (KeyError, TypeError, ValueError, OverflowError, ArithmeticError) as error:
         raise DamagedModelFileError(f"{origin}: the spaces are not valid ({error})") from error
+
+
+def saved_env_space(file: ModelFile, discretized: spaces.Space, origin: str) -> spaces.Space:
+    """The env's own observation space of ``file``: a Box of the grid's shape beneath discrete(·), or the discretized
+    space itself (an env given discretized); an older file without one: the discretized space's state part."""
+    description = None if file.legacy else file.data.get("env_observation_space")
+    if description is None:
+        return discretized[STATE_KEY]  # type: ignore[index]
+    try:
+        space = space_from_json(description)
+    except (KeyError, TypeError, ValueError, OverflowError, ArithmeticError) as error:
+        raise DamagedModelFileError(f"{origin}: the env's observation space is not valid ({error})") from error
+    state = discretized[STATE_KEY]  # type: ignore[index]
+    fits = space == discretized or (
+        isinstance(space, spaces.Box)
+        and space.shape == state.shape
+        and np.array_equal(space.low.astype(np.float64), state.low)
+        and np.array_equal(space.high.astype(np.float64), state.high)
+    )
+    if not fits:
+        raise DamagedModelFileError(f"{origin}: the env's observation space {space} does not fit the grid's {discretized}")
+    return space
+
+
+def saved_env_id(file: ModelFile, origin: str) -> str | None:
+    """The registered id of the env ``file``'s model learned on (None: it had none, or an older file)."""
+    env_id = None if file.legacy else file.data.get("env_id")
+    if env_id is not None and not (isinstance(env_id, str) and 0 < len(env_id) <= 256):
+        raise DamagedModelFileError(f"{origin}: env_id must be a string of 1 to 256 characters, got {shown(env_id)}")
+    return env_id
 
 
 def restore_counters(model: BaseAlgorithm, file: ModelFile, origin: str) -> None:

@@ -18,7 +18,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_ertsq.experiment.registry import ExperimentError, algorithm_class
+from sb3_ertsq.experiment.registry import ExperimentError, load_model
+from sb3_ertsq.representation.discretize import discretized_space
 
 MAZE = "MazeEnv-v0"
 TRAIL_COLOR = (230, 120, 20)
@@ -39,6 +40,7 @@ class EnjoySettings:
     record: str | None = None
     show_tree: bool = False
     frame_skip: int = 1  # keep every k-th frame in the recording
+    allow_other_env: bool = False  # run on ``env`` though the model learned on another (same spaces)
 
 
 @dataclass
@@ -69,6 +71,26 @@ def find_model(folder: str, env_id: str) -> Path:
     raise ExperimentError(f"no model at {folder}: expected a .zip, <path>.zip, or a folder holding one")
 
 
+def check_model_env(model: Any, env_id: str, env: gym.Env, allow_other_env: bool = False) -> None:
+    """Refuse to run ``model`` on ``env`` (made from ``env_id``) when it learned on another env (unless
+    ``allow_other_env``) or when the env's spaces are not the model's (a model cannot act on those)."""
+    if model.env_id is not None and model.env_id != env_id and not allow_other_env:
+        raise ExperimentError(
+            f"the model learned on {model.env_id}, not on {env_id}: pass --env {model.env_id}, or --allow-other-env "
+            f"to run it on {env_id} anyway"
+        )
+    space = env.observation_space
+    same = env.action_space == model.action_space and (
+        space == model.observation_space
+        or (isinstance(space, gym.spaces.Box) and discretized_space(space, model.grid) == model.discretized_observation_space)
+    )
+    if not same:
+        raise ExperimentError(
+            f"{env_id}'s spaces ({space}, {env.action_space}) are not the model's ({model.observation_space}, "
+            f"{model.action_space}{', learned on ' + model.env_id if model.env_id else ''})"
+        )
+
+
 def render_mode_for(env_id: str, render: bool, record: bool) -> str | None:
     """``"human"`` where the env has it and a display exists (and nothing is recorded), else ``"rgb_array"`` when
     frames are needed or the env has no human mode, else None."""
@@ -79,6 +101,10 @@ def render_mode_for(env_id: str, render: bool, record: bool) -> str | None:
     if render and not record and display and "human" in modes:
         return "human"
     return "rgb_array" if "rgb_array" in modes else None
+
+
+def _has_human_mode(env_id: str) -> bool:
+    return "human" in _render_modes(env_id)
 
 
 def _render_modes(env_id: str) -> list[str]:
@@ -155,13 +181,20 @@ def enjoy(settings: EnjoySettings, log: Any = print) -> list[Episode]:
         raise ExperimentError(f"--record writes a GIF: give a path ending in .gif, got {settings.record!r}")
     if settings.n_timesteps < 1 or settings.frame_skip < 1:
         raise ExperimentError("--n-timesteps and --frame-skip must be >= 1")
-    cls = algorithm_class(settings.algo)
     path = find_model(settings.folder, settings.env)
-    model = cls.load(path)
+    model = load_model(settings.algo, path)
     mode = render_mode_for(settings.env, settings.render, settings.record is not None)
-    if settings.render and mode != "human" and settings.record is None:
-        log(f"{settings.env}: no window to draw in (no display, or no 'human' mode); pass --record out.gif to see it")
     env = gym.make(settings.env, render_mode=mode)
+    try:
+        check_model_env(model, settings.env, env, settings.allow_other_env)
+    except ExperimentError:
+        env.close()
+        raise
+    if settings.render and mode != "human" and settings.record is None:
+        log(
+            f"{settings.env}: nothing is drawn ({'no display' if _has_human_mode(settings.env) else 'it has no window'}"
+            "); pass --record out.gif to see the episodes, or --no-render to silence this"
+        )
     leaves: list[tuple[np.ndarray, np.ndarray]] = []
     if settings.show_tree and settings.env == MAZE and hasattr(model, "tree_model"):
         tree = model.tree_model

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
+from sb3_ertsq.common.model_file import DamagedModelFileError, WrongAlgorithmError
 from sb3_ertsq.dyna_q import DynaQ
 from sb3_ertsq.er_q_learning import ERQLearning
 from sb3_ertsq.erts_q import ERTSQ
@@ -56,3 +58,17 @@ def algorithm_class(key: str) -> type[TabularAlgorithm]:
     if key not in ALGORITHMS:
         raise ExperimentError(f"unknown algorithm {key!r}; choose one of {', '.join(ALGORITHMS)}")
     return ALGORITHMS[key]
+
+
+def load_model(key: str, path: str | Path) -> TabularAlgorithm:
+    """The model at ``path``, loaded by the class of ``key``; a file of another algorithm, a damaged or a missing
+    file is an :class:`ExperimentError` saying which (``--algo`` to pass, for the first)."""
+    cls = algorithm_class(key)
+    try:
+        return cls.load(path)
+    except WrongAlgorithmError as error:
+        keys = [name for name, other in ALGORITHMS.items() if other.__name__ == error.held]
+        hint = f": pass --algo {keys[0]}" if keys else ""
+        raise ExperimentError(f"{path} holds a model of {error.held}, not of {cls.__name__} (--algo {key}){hint}") from None
+    except (DamagedModelFileError, FileNotFoundError, IsADirectoryError, PermissionError) as error:
+        raise ExperimentError(str(error)) from None

@@ -76,6 +76,7 @@ class _GymTransitions(VecEnv, TransitionSource):
         if grid.n_dims != n_dims:
             raise ValueError(f"grid {grid} has {grid.n_dims} dimensions but the observations have {n_dims}")
         self.grid = grid
+        self.env_observation_space = state_space  # the space beneath discrete(·)
         self.episode_statistics = episode_statistics
         self.env_id = getattr(spec, "id", None)
         limit = getattr(spec, "max_episode_steps", None)

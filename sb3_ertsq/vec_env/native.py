@@ -95,6 +95,7 @@ class NativeVecEnv(VecEnv, TransitionSource):
         for env in self._envs:
             env.spec = spec
         state_space = self._envs[0].observation_space
+        self.env_observation_space = state_space  # the space beneath discrete(·)
         n_dims = int(state_space.shape[0])
         self.grid = self._check_grid(grid, state_space)
         # The kernels' workspaces (layout in sb3_ertsq.vec_env.native_kernels); the TransitionSource buffers are views of them.

@@ -33,10 +33,30 @@ def _first_spec(inner: Any) -> Any:
         return None
 
 
+def env_id_of(venv: VecEnv | None) -> str | None:
+    """The registered id of a VecEnv's env (None when it has none)."""
+    inner = _innermost(venv)
+    env_id = getattr(inner, "env_id", None) or getattr(_first_spec(inner), "id", None)
+    return str(env_id) if env_id else None
+
+
+def env_observation_space(venv: VecEnv) -> gym.spaces.Space:
+    """The observation space of the env beneath discrete(·): what its observations are and ``predict`` takes. A
+    VecEnv the user gave already discretized has no space beneath: its own is returned."""
+    layer: Any = venv
+    while True:
+        space = layer.__dict__.get("env_observation_space")  # (VecEnvWrapper's getattr would look below it)
+        if space is not None:
+            return space
+        if not isinstance(layer, VecEnvWrapper):
+            return venv.observation_space
+        layer = layer.venv
+
+
 def describe_env(venv: VecEnv | None) -> str:
     """The env id of a VecEnv (its class name when it has none), for messages."""
     inner = _innermost(venv)
-    env_id = getattr(inner, "env_id", None) or getattr(_first_spec(inner), "id", None)
+    env_id = env_id_of(inner)
     if env_id is None:
         # the class of the (first) gymnasium env: DummyVecEnv's, or the fast path's GymVecEnv's
         single = inner.envs[0] if isinstance(inner, DummyVecEnv) else getattr(inner, "env", None)

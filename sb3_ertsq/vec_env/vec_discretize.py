@@ -23,6 +23,7 @@ class VecDiscretizeObservation(VecEnvWrapper):
             raise TypeError(f"VecDiscretizeObservation needs Box observations, got {venv.observation_space}")
         super().__init__(venv, observation_space=discretized_space(venv.observation_space, grid))
         self.grid = grid
+        self.env_observation_space = venv.observation_space  # the space beneath discrete(·)
 
     def _pair(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         states = np.asarray(obs, dtype=np.float64).reshape(-1, self.grid.n_dims)

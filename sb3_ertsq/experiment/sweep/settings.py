@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,6 +37,7 @@ class SweepSettings:
     search: dict[str, list[Any]] | None = None  # more categorical parameters to search (e.g. bins: [6, 10, 20])
     heartbeat_interval: float = 10.0  # seconds between a running trial's signs of life
     grace_period: float | None = None  # a RUNNING trial silent this long is dead (default: 3 heartbeats)
+    continue_study: bool = False  # go on with a study whose trials were run with other study settings (--continue)
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -68,6 +70,22 @@ class SweepSettings:
                     f"--search {name}: expected a non-empty list of numbers, strings, booleans or null (Optuna's "
                     f"categorical choices), got {choices!r}"
                 )
+
+    def study_settings(self) -> dict[str, Any]:
+        """What a trial's value measures, as the study records it (JSON): the algorithm, the env, the budget and
+        evaluation, the seed, the fixed parameters and the search space. Two runs of one study must agree on all of
+        them (the sampler, the pruner, the number of trials and workers may change between runs)."""
+        settings = {
+            "algo": self.algo,
+            "env": self.env,
+            "n_timesteps": self.n_timesteps,
+            "n_evaluations": self.n_evaluations,
+            "n_eval_episodes": self.n_eval_episodes,
+            "seed": self.seed,
+            "params": self.fixed or {},
+            "search": {"sampled": sampled_names(self.algo), **(self.search or {})},
+        }
+        return json.loads(json.dumps(settings))  # as the storage gives it back (tuples as lists)
 
     @property
     def grace(self) -> float:

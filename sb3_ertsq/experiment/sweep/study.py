@@ -17,6 +17,7 @@ rerun exactly; a trial that raises (a NaN reward, a bad combination of settings)
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import warnings
@@ -30,7 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
-from sb3_ertsq.experiment.registry import ALGORITHMS
+from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 from sb3_ertsq.experiment.sweep.journal import check_journal
 from sb3_ertsq.experiment.sweep.results import write_results
 from sb3_ertsq.experiment.sweep.samplers import sample_params
@@ -64,16 +65,9 @@ def _pruner(settings: SweepSettings) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------- the objective
-def _trial_pruned() -> type[Exception]:
-    import optuna
-
-    return optuna.TrialPruned
-
-
-class TrialTakenError(_trial_pruned()):  # type: ignore[misc]
+class TrialTakenError(Exception):
     """This worker's trial was failed and queued again by another worker while this one was silent past the grace
-    period (stopped, suspended): its result would not count, so it is dropped. (A ``TrialPruned`` to Optuna, which
-    then logs one line, no traceback, and refuses to record it: :func:`optimize` goes on.)"""
+    period (stopped, suspended): its result would not count, so it is dropped (see :class:`Objective`)."""
 
 
 def trial_taken(trial: Any) -> bool:
@@ -180,8 +174,11 @@ class Objective:
                 raise TrialTakenError(f"trial {trial.number} was taken over by another worker")
         except Exception as error:
             if isinstance(error, TrialTakenError) or trial_taken(trial):
+                import optuna
+
                 self.taken += 1
-                raise TrialTakenError(f"trial {trial.number} was taken over by another worker") from None
+                # a TrialPruned to Optuna: it logs one line (no traceback) and refuses to record it; optimize() goes on
+                raise optuna.TrialPruned(f"trial {trial.number} was taken over by another worker") from None
             if type(error).__name__ == "TrialPruned":
                 raise
             trial.set_user_attr("fail_reason", f"{type(error).__name__}: {error}")
@@ -248,6 +245,46 @@ def finished_trials(study: Any) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- the sweep
+STUDY_SETTINGS_ATTR = "sb3_ertsq_study_settings"
+# the command-line flag of each study setting, for messages
+SETTING_FLAGS = {
+    **{name: "--" + name.replace("_", "-") for name in ("algo", "env", "n_timesteps", "n_evaluations", "n_eval_episodes")},
+    **{"seed": "--seed", "params": "-p", "search": "--search (and the algorithm's own sampler)"},
+}
+
+
+class StudySettingsError(ExperimentError):
+    """A study resumed with other study settings than its trials ran with (a usage error: the flags disagree)."""
+
+
+def check_study_settings(study: Any, settings: SweepSettings, log: Callable[[str], None]) -> None:
+    """Record what the study's trials measure (:meth:`SweepSettings.study_settings`) when it has no record yet; refuse
+    to go on with a study recorded with other settings, naming each that differs, unless ``continue_study``: its
+    trials would mix two budgets or search spaces, and its best trial would mean neither."""
+    ours = settings.study_settings()
+    recorded = study.user_attrs.get(STUDY_SETTINGS_ATTR)
+    if recorded is None:
+        study.set_user_attr(STUDY_SETTINGS_ATTR, ours)
+        return
+    differ = [
+        f"{SETTING_FLAGS.get(name, name)} {json_text(recorded.get(name))} (now {json_text(ours.get(name))})"
+        for name in sorted(set(recorded) | set(ours))
+        if recorded.get(name) != ours.get(name)
+    ]
+    if not differ:
+        return
+    said = f"the study {settings.name} ran its trials with {'; '.join(differ)}"
+    if not settings.continue_study:
+        raise StudySettingsError(
+            f"{said}: pass --continue to add trials with the new settings to it anyway, or --study-name for a new study"
+        )
+    log(f"{said}; going on with the new settings (--continue)")
+
+
+def json_text(value: Any) -> str:
+    return json.dumps(value, sort_keys=True)
+
+
 def run_sweep(settings: SweepSettings, pruner: Any = None, log: Callable[[str], None] = print) -> Any:
     """Run this worker's trials of the study (created or resumed), then write the study's results; returns it."""
     import optuna
@@ -281,6 +318,7 @@ def _run_sweep(settings: SweepSettings, storage: Any, output: Path, pruner: Any,
         pruner=pruner if pruner is not None else _pruner(settings),
         load_if_exists=True,
     )
+    check_study_settings(study, settings, log)
     if journal:
         reap_dead_trials(study, settings.grace, log)
     callbacks: list[Any] = []
