@@ -133,6 +133,21 @@ MUTANTS = (
         "    a = actions[s, 1]",
         "Dyna planning draws only the first action taken in a state",
     ),
+    # Dyna-Q's sample model (transition_model="sample")
+    Mutant(
+        "sample-model-first-outcome",
+        "sb3_ertsq/models/sample_model.py",
+        "    draw = randint(rng, total)",
+        "    draw = 0",
+        "the sample model always plans from a pair's first outcome, whatever the counts",
+    ),
+    Mutant(
+        "sample-model-uncounted",
+        "sb3_ertsq/models/sample_model.py",
+        "            counts[s, a, k] += 1",
+        "            counts[s, a, k] += 0",
+        "the sample model does not count a repeated outcome",
+    ),
     # the tree model
     Mutant(
         "split-condition-2-flipped",

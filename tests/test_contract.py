@@ -99,12 +99,19 @@ def test_gymnasium_envs(algo, env_id, kwargs):
     assert model.q_table.shape == (n_cells, model.action_space.n)
 
 
+class _TextEnv(gym.Env):
+    """An env whose observations are text: no table indexes them."""
+
+    observation_space = gym.spaces.Text(5)
+    action_space = gym.spaces.Discrete(2)
+
+
 def test_bad_envs(algo):
-    """Non-Discrete actions, non-Box observations and infinite bounds are refused with clear errors."""
+    """Non-Discrete actions, observations neither Box nor discrete, and infinite bounds are refused with clear errors."""
     with pytest.raises(TypeError, match="Discrete action space"):
         algo("Pendulum-v1")
-    with pytest.raises(TypeError, match="Box observation space"):
-        algo("FrozenLake-v1")
+    with pytest.raises(TypeError, match="a flat Box observation space, a discrete one"):
+        algo(_TextEnv())
     with pytest.raises(ValueError, match="dimension 1 has infinite bounds"):
         algo("CartPole-v1")
 

@@ -165,7 +165,7 @@ def test_n_forward_sweeps_propagate_value_n_states_back(n_sweeps: int) -> None:
     assert np.array_equal(q[:, 0], expected)
 
 
-@nb.njit(cache=True)
+@nb.njit  # not cached: a cached caller would keep a mutated callee's old code (the mutation check)
 def _kernel(q: np.ndarray, model: Any, rng: np.ndarray, n_steps: int) -> float:
     total = 0.0
     for _ in range(n_steps):

@@ -134,7 +134,7 @@ def test_replay_terminal_drops_bootstrap() -> None:
         assert q[0, 0] == expected_q
 
 
-@nb.njit(cache=True)
+@nb.njit  # not cached: a cached caller would keep a mutated callee's old code (the mutation check)
 def _kernel(q: np.ndarray, table: Any, rng: np.ndarray, n_steps: int) -> float:
     total = 0.0
     for _ in range(n_steps):

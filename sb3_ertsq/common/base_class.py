@@ -61,6 +61,7 @@ from sb3_ertsq.core.rng import seed_state
 from sb3_ertsq.core.structs import bind_kernel, make_struct
 from sb3_ertsq.core.validation import check_int, check_memory, check_real, check_seed
 from sb3_ertsq.models.component import ModelComponent
+from sb3_ertsq.representation.discrete_spaces import is_discrete_space, observation_points
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
 from sb3_ertsq.representation.uniform_grid import Bounds, UniformGrid
 from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
@@ -105,6 +106,8 @@ class TabularAlgorithm(BaseAlgorithm):
     # the StructRef of the step kernel's fields (sb3_ertsq.core.structs) and the record of its hyperparameters
     # (sb3_ertsq.core.records)
     step_struct: ClassVar[type]
+    # whether the algorithm's model learns on the continuous state (the tree methods': discrete spaces are refused)
+    models_continuous_state: ClassVar[bool] = False
     hyperparameter_record: ClassVar[np.dtype]
     policy: TabularPolicy
     learner_state: ArrayBank
@@ -202,8 +205,14 @@ class TabularAlgorithm(BaseAlgorithm):
     def _adopt_spaces(self, venv: VecEnv) -> None:
         """The model's spaces are its env's own, as SB3 users expect (``model.observation_space ==
         env.observation_space``); the discretized space ``{"state", "cell"}`` of the table is the policy's."""
+        space = env_observation_space(venv)
+        if self.models_continuous_state and is_discrete_space(space):
+            raise TypeError(
+                f"{type(self).__name__}'s tree models the continuous state to split it; {describe_env(venv)}'s observation "
+                f"space {space} is discrete, a table already: use QLearning, ERQLearning or DynaQ on it"
+            )
         self._discretized_space = venv.observation_space
-        self.observation_space = env_observation_space(venv)
+        self.observation_space = space
         self.env_id = env_id_of(venv)
 
     @property
@@ -611,7 +620,15 @@ class TabularAlgorithm(BaseAlgorithm):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """Greedy actions for continuous states (shape (d,) or (n, d)) or discretized pairs; ε-greedy unless deterministic."""
+        """Greedy actions for the env's observations, single or batched (continuous states of shape (d,) or (n, d);
+        a discrete space's values: an int, a tuple, a dict, or a VecEnv's batch of them), or for discretized pairs;
+        ε-greedy unless deterministic."""
+        space = self.observation_space
+        if is_discrete_space(space) and not (
+            isinstance(observation, dict) and (STATE_KEY in observation or CELL_KEY in observation)
+        ):
+            points, batched = observation_points(space, observation)
+            observation = {STATE_KEY: points if batched else points[0]}
         actions, state = self.policy.predict(observation, state, episode_start, deterministic=True)
         if not deterministic and self.epsilon > 0.0:
             explore = self._predict_rng.random(actions.shape) < self.epsilon

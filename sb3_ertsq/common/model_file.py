@@ -128,11 +128,18 @@ def from_json(value: Any) -> Any:
 
 
 def space_to_json(space: spaces.Space) -> dict[str, Any]:
-    """A description of a Box, Discrete or Dict space that :func:`space_from_json` rebuilds exactly."""
+    """A description of a Box, Discrete, MultiDiscrete (flat), Tuple or Dict space that :func:`space_from_json`
+    rebuilds exactly."""
     if isinstance(space, spaces.Dict):
         return {"type": "Dict", "spaces": {key: space_to_json(sub) for key, sub in space.spaces.items()}}
+    if isinstance(space, spaces.Tuple):
+        return {"type": "Tuple", "spaces": [space_to_json(sub) for sub in space.spaces]}
     if isinstance(space, spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, spaces.MultiBinary) and len(space.shape) == 1:
+        return {"type": "MultiBinary", "n": int(space.shape[0])}
+    if isinstance(space, spaces.MultiDiscrete) and space.nvec.ndim == 1:
+        return {"type": "MultiDiscrete", "nvec": [int(n) for n in space.nvec], "start": [int(s) for s in space.start]}
     if isinstance(space, spaces.Box):
         return {
             "type": "Box",
@@ -141,23 +148,56 @@ def space_to_json(space: spaces.Space) -> dict[str, Any]:
             "shape": list(space.shape),
             "dtype": np.dtype(space.dtype).name,
         }
-    raise TypeError(f"cannot describe the space {space} in a model file (Box, Discrete and Dict are supported)")
+    raise TypeError(
+        f"cannot describe the space {space} in a model file (Box, Discrete, flat MultiDiscrete and MultiBinary, "
+        "Tuple and Dict can be)"
+    )
 
 
 def space_from_json(description: Any) -> spaces.Space:
     """The space a :func:`space_to_json` description stands for; ValueError for anything else (an entry of the wrong
     type, a size beyond int64, bounds whose shape is not the space's: a description is never broadcast)."""
-    if not isinstance(description, dict) or description.get("type") not in ("Dict", "Discrete", "Box"):
+    if not isinstance(description, dict) or description.get("type") not in SPACE_READERS:
         raise ValueError(f"not a space description: {shown(description)}")
-    kind = description["type"]
-    if kind == "Dict":
-        subspaces = description.get("spaces")
-        if not isinstance(subspaces, dict):
-            raise ValueError(f"a Dict space's 'spaces' must be an object, got {shown(subspaces)}")
-        return spaces.Dict({key: space_from_json(sub) for key, sub in subspaces.items()})
-    if kind == "Discrete":
-        n, start = _json_int(description, "n", 1), _json_int(description, "start", -(2**62))
-        return spaces.Discrete(n, start=start)
+    return SPACE_READERS[description["type"]](description)
+
+
+def _dict_space(description: dict[str, Any]) -> spaces.Space:
+    subspaces = description.get("spaces")
+    if not isinstance(subspaces, dict):
+        raise ValueError(f"a Dict space's 'spaces' must be an object, got {shown(subspaces)}")
+    return spaces.Dict({key: space_from_json(sub) for key, sub in subspaces.items()})
+
+
+def _tuple_space(description: dict[str, Any]) -> spaces.Space:
+    parts = description.get("spaces")
+    if not isinstance(parts, list) or not parts:
+        raise ValueError(f"a Tuple space's 'spaces' must be a non-empty list, got {shown(parts)}")
+    return spaces.Tuple([space_from_json(sub) for sub in parts])
+
+
+def _discrete_space(description: dict[str, Any]) -> spaces.Space:
+    n, start = _json_int(description, "n", 1), _json_int(description, "start", -(2**62))
+    return spaces.Discrete(n, start=start)
+
+
+def _multi_discrete_space(description: dict[str, Any]) -> spaces.Space:
+    nvec, firsts = description.get("nvec"), description.get("start")
+    if not (isinstance(nvec, list) and isinstance(firsts, list) and 0 < len(nvec) == len(firsts) <= 64):
+        raise ValueError(f"a MultiDiscrete space needs lists 'nvec' and 'start' of one length, got {shown(description)}")
+    sizes = [_json_int({"n": n}, "n", 1) for n in nvec]
+    starts = [_json_int({"start": value}, "start", -(2**62)) for value in firsts]
+    return spaces.MultiDiscrete(sizes, start=starts)
+
+
+def _multi_binary_space(description: dict[str, Any]) -> spaces.Space:
+    n = description.get("n")
+    if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 64):  # (2**64 values: no table holds more)
+        raise ValueError(f"a MultiBinary space's n must be an int in [1, 64], got {shown(n)}")
+    return spaces.MultiBinary(n)
+
+
+def _box_space(description: dict[str, Any]) -> spaces.Space:
     dtype_name = description.get("dtype")
     if dtype_name not in NUMERIC_DTYPES:
         raise ValueError(f"a Box's dtype must be one of {sorted(NUMERIC_DTYPES)}, got {shown(dtype_name)}")
@@ -177,6 +217,15 @@ def space_from_json(description: Any) -> spaces.Space:
     return spaces.Box(low=bounds[0], high=bounds[1], shape=tuple(shape), dtype=np.dtype(dtype_name))
 
 
+# The kinds of space a model file describes, and how each is read back
+SPACE_READERS = {
+    "Dict": _dict_space,
+    "Tuple": _tuple_space,
+    "Discrete": _discrete_space,
+    "MultiDiscrete": _multi_discrete_space,
+    "MultiBinary": _multi_binary_space,
+    "Box": _box_space,
+}
 # The dtypes a Box in a model file may have (space_to_json writes np.dtype(...).name).
 NUMERIC_DTYPES = frozenset(
     {f"float{bits}" for bits in (16, 32, 64)} | {f"{sign}int{bits}" for sign in ("", "u") for bits in (8, 16, 32, 64)}

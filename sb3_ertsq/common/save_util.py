@@ -32,7 +32,8 @@ from sb3_ertsq.common.model_file import (
 from sb3_ertsq.common.schedules import schedule_from_json, schedule_to_json
 from sb3_ertsq.core.rng import RNG_STATE_SIZE
 from sb3_ertsq.core.validation import shown
-from sb3_ertsq.representation.discretize import STATE_KEY, discretized_space
+from sb3_ertsq.representation.discrete_spaces import is_discrete_space
+from sb3_ertsq.representation.discretize import STATE_KEY, discretized_space, state_space_of
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 
 # Constructor parameters that are not saved: what to learn from, and how to build it.
@@ -53,6 +54,8 @@ ADDED_ARGUMENTS: dict[str, Any] = {
     "delta_q": "latest",
     "planning_counts": "leaf",
     "exploration_log": "log",
+    "transition_model": "last",
+    "max_outcomes": 16,
 }
 # Constructor arguments that files written by earlier versions may hold, and why they are no longer taken: such a
 # file loads, the value is dropped.
@@ -181,10 +184,10 @@ def saved_env_space(file: ModelFile, discretized: spaces.Space, origin: str) -> 
         raise DamagedModelFileError(f"{origin}: the env's observation space is not valid ({error})") from error
     state = discretized[STATE_KEY]  # type: ignore[index]
     fits = space == discretized or (
-        isinstance(space, spaces.Box)
-        and space.shape == state.shape
-        and np.array_equal(space.low.astype(np.float64), state.low)
-        and np.array_equal(space.high.astype(np.float64), state.high)
+        (isinstance(space, spaces.Box) or is_discrete_space(space))
+        and state_space_of(space).shape == state.shape
+        and np.array_equal(state_space_of(space).low.astype(np.float64), state.low)
+        and np.array_equal(state_space_of(space).high.astype(np.float64), state.high)
     )
     if not fits:
         raise DamagedModelFileError(f"{origin}: the env's observation space {space} does not fit the grid's {discretized}")

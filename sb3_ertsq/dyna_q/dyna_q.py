@@ -7,6 +7,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 import torch as th
+from numba.core.extending import overload
 from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
@@ -27,7 +28,14 @@ from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.core.validation import MAX_PLANNING_STEPS, check_int
 from sb3_ertsq.models.component import ModelComponent
-from sb3_ertsq.models.dyna_model import DynaModel, model_sample, model_update
+from sb3_ertsq.models.dyna_model import DynaModel, DynaModelArraysType, model_sample, model_update
+from sb3_ertsq.models.sample_model import (
+    MAX_OUTCOMES,
+    SampleModel,
+    SampleModelArraysType,
+    sample_model_sample,
+    sample_model_update,
+)
 from sb3_ertsq.representation.uniform_grid import Bounds
 
 # The hyperparameters dyna_q_step reads (sb3_ertsq.core.records): N, β, γ, ε.
@@ -76,6 +84,60 @@ def model_plan(q: np.ndarray, model: Any, n_updates: int, learning_rate: float, 
 
 
 @nb.njit(cache=True, error_model="numpy")
+def sample_model_plan(q: np.ndarray, model: Any, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
+    """Steps 5-8 from the sample model: each update backs up an outcome drawn by its count, with its mean reward
+    (:func:`~sb3_ertsq.models.sample_model.sample_model_sample`: three draws); as :func:`model_plan` otherwise."""
+    total = 0.0
+    if model.states[0] == 0:
+        return total
+    for _ in range(n_updates):
+        s, a, k = sample_model_sample(model, rng)
+        outcome = model.outcomes[s, a, k]
+        reward = model.reward_sums[s, a, k] / model.counts[s, a, k]
+        td_error = q_update(q, s, a, reward, outcome[0], outcome[1] != 0, learning_rate, gamma)
+        if td_error != td_error:
+            return math.nan
+        total += abs(td_error)
+    return total
+
+
+# The model seam of Dyna-Q's step: observe (step 4) and plan (steps 5-8) for the model the algorithm was given, the
+# last-seen one of Algorithm 1 or the sample model (``transition_model``).
+def observe(model: Any, s: int, a: int, s_next: int, reward: float, terminal: bool) -> None:
+    """Step 4 on ``model`` (compiled code only)."""
+    raise NotImplementedError("observe runs in compiled code only")
+
+
+def plan(q: np.ndarray, model: Any, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
+    """Steps 5-8 on ``model``; the sum of |TD errors|, or NaN (compiled code only)."""
+    raise NotImplementedError("plan runs in compiled code only")
+
+
+@overload(observe, inline="always")
+def _observe(model: Any, s: Any, a: Any, s_next: Any, reward: Any, terminal: Any) -> Any:
+    update = {DynaModelArraysType: model_update, SampleModelArraysType: sample_model_update}.get(type(model))
+    if update is None:
+        return None
+
+    def impl(model: Any, s: Any, a: Any, s_next: Any, reward: Any, terminal: Any) -> Any:
+        update(model, s, a, s_next, reward, terminal)
+
+    return impl
+
+
+@overload(plan, inline="always")
+def _plan(q: Any, model: Any, n_updates: Any, learning_rate: Any, gamma: Any, rng: Any) -> Any:
+    planner = {DynaModelArraysType: model_plan, SampleModelArraysType: sample_model_plan}.get(type(model))
+    if planner is None:
+        return None
+
+    def impl(q: Any, model: Any, n_updates: Any, learning_rate: Any, gamma: Any, rng: Any) -> Any:
+        return planner(q, model, n_updates, learning_rate, gamma, rng)
+
+    return impl
+
+
+@nb.njit(cache=True, error_model="numpy")
 def dyna_q_step(a: Any) -> int:
     """One real step of Dyna-Q (Algorithm 1) over ``a`` (:class:`DynaQArrays`); returns a fault code or 0."""
     h = a.hyperparameters[0]
@@ -86,15 +148,19 @@ def dyna_q_step(a: Any) -> int:
     real_updates(a, h)
     for k in range(a.cell.shape[0]):
         # step 4: Model(s_t, a_t) <- (s_{t+1}, r_{t+1}, terminal)
-        model_update(a.model, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
+        observe(a.model, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
         # steps 5-8: N planning updates from observed states and the actions taken there
-        td_sum = model_plan(a.q, a.model, h.planning_steps, h.learning_rate, h.gamma, a.rng)
+        td_sum = plan(a.q, a.model, h.planning_steps, h.learning_rate, h.gamma, a.rng)
         if not math.isfinite(td_sum):
             return NON_FINITE_PLANNING_UPDATE
         a.stats[STAT_PLANNING_TD] += td_sum
         a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
     next_actions(a, h)
     return OK
+
+
+# transition_model -> the model component
+TRANSITION_MODELS: dict[str, type[ModelComponent]] = {"last": DynaModel, "sample": SampleModel}
 
 
 class DynaQ(TabularAlgorithm):
@@ -117,6 +183,11 @@ class DynaQ(TabularAlgorithm):
     :param exploration_initial_eps: ε at the start of DQN's schedule
     :param exploration_final_eps: ε at the end of DQN's schedule (None: ``exploration_rate``)
     :param planning_steps: N, planning updates per real step, in [0, 100000]
+    :param transition_model: ``"last"``, the paper's last-seen model (Algorithm 1: Model(s, a) is the last transition
+        seen), or ``"sample"``, the counted outcomes of each (s, a), planning drawing one by its count with its mean
+        reward (:mod:`sb3_ertsq.models.sample_model`): for envs whose transitions are random (FrozenLake's ice)
+    :param max_outcomes: with ``"sample"``, the distinct outcomes (s', terminal) kept per (s, a), in [1, 1024] (when
+        all are taken a new one replaces the rarest)
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
@@ -143,6 +214,8 @@ class DynaQ(TabularAlgorithm):
         exploration_initial_eps: float = 1.0,
         exploration_final_eps: float | None = None,
         planning_steps: int = 5,
+        transition_model: str = "last",
+        max_outcomes: int = 16,
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
@@ -155,6 +228,10 @@ class DynaQ(TabularAlgorithm):
         _init_setup_model: bool = True,
     ) -> None:
         self.planning_steps = check_int("planning_steps", planning_steps, 0, MAX_PLANNING_STEPS)
+        if transition_model not in TRANSITION_MODELS:
+            raise ValueError(f"transition_model must be one of {sorted(TRANSITION_MODELS)}, got {transition_model!r}")
+        self.transition_model = transition_model
+        self.max_outcomes = check_int("max_outcomes", max_outcomes, 1, MAX_OUTCOMES)
         super().__init__(
             policy,
             env,
@@ -177,15 +254,21 @@ class DynaQ(TabularAlgorithm):
         )
 
     def _component_labels(self) -> dict[str, str]:
+        if self.transition_model == "sample":
+            return {"model": f"the sample model ({self.max_outcomes} outcomes per Q-table entry, {self.grid.n_cells} cells)"}
         return {"model": f"the Dyna model (one entry per Q-table entry, {self.grid.n_cells} cells)"}
 
     def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
-        return {"model": (DynaModel, {"n_cells": self.grid.n_cells, "n_actions": self.n_actions})}
+        config: dict[str, Any] = {"n_cells": self.grid.n_cells, "n_actions": self.n_actions}
+        if self.transition_model == "sample":
+            return {"model": (SampleModel, {**config, "max_outcomes": self.max_outcomes})}
+        return {"model": (DynaModel, config)}
 
     @property
-    def dyna_model(self) -> DynaModel:
-        """The Dyna model, a view of this algorithm's live buffers (for introspection)."""
-        return self._component("model", DynaModel)
+    def dyna_model(self) -> DynaModel | SampleModel:
+        """The Dyna model (``transition_model``'s kind), a view of this algorithm's live buffers (for introspection)."""
+        kind = SampleModel if self.transition_model == "sample" else DynaModel
+        return self._component("model", kind)  # type: ignore[return-value]
 
     def _step_kernel(self) -> Callable[..., int]:
         return dyna_q_step

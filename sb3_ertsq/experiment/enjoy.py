@@ -19,7 +19,8 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_ertsq.experiment.registry import ExperimentError, load_model
-from sb3_ertsq.representation.discretize import discretized_space
+from sb3_ertsq.representation.discrete_spaces import is_discrete_space
+from sb3_ertsq.representation.discretize import pair_space
 
 MAZE = "MazeEnv-v0"
 TRAIL_COLOR = (230, 120, 20)
@@ -82,7 +83,10 @@ def check_model_env(model: Any, env_id: str, env: gym.Env, allow_other_env: bool
     space = env.observation_space
     same = env.action_space == model.action_space and (
         space == model.observation_space
-        or (isinstance(space, gym.spaces.Box) and discretized_space(space, model.grid) == model.discretized_observation_space)
+        or (
+            (isinstance(space, gym.spaces.Box) or is_discrete_space(space))
+            and pair_space(space, model.grid) == model.discretized_observation_space
+        )
     )
     if not same:
         raise ExperimentError(
@@ -213,7 +217,8 @@ def enjoy(settings: EnjoySettings, log: Any = print) -> list[Episode]:
                     frames.append(overlay(frame, trail, leaves) if settings.env == MAZE else frame)
             action, _ = model.predict(obs, deterministic=settings.deterministic)
             obs, reward, terminated, truncated, _ = env.step(int(action))
-            trail.append(np.asarray(obs, dtype=np.float64).copy())
+            if settings.env == MAZE:
+                trail.append(np.asarray(obs, dtype=np.float64).copy())
             reward_sum += float(reward)
             length += 1
             if terminated or truncated:

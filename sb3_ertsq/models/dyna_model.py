@@ -54,20 +54,26 @@ define_struct(DynaModelArrays, DynaModelArraysType, ARRAY_NAMES)
 
 
 @nb.njit(cache=True, error_model="numpy")
+def record_visit(actions: np.ndarray, states: np.ndarray, s: int, a: int) -> None:
+    """List the newly observed pair (s, a): s among the observed states if new, a among the actions taken in s."""
+    n_actions_taken = actions[s, 0]
+    if n_actions_taken == 0:
+        # first visit of s: append it to the observed states (step 5 draws from them)
+        n_states = states[0] + 1
+        states[0] = n_states
+        states[n_states] = s
+    # append a to the actions taken in s (step 6 draws from them)
+    actions[s, 0] = n_actions_taken + 1
+    actions[s, n_actions_taken + 1] = a
+
+
+@nb.njit(cache=True, error_model="numpy")
 def model_update(model: Any, s: int, a: int, s_next: int, reward: float, terminal: bool) -> bool:
     """Algorithm 1 step 4: Model(s, a) <- (s', r, terminal), overwriting; returns whether (s, a) was new."""
-    transitions, actions, states = model.transitions, model.actions, model.states
+    transitions = model.transitions
     new_pair = transitions[s, a, 0] < 0
     if new_pair:
-        n_actions_taken = actions[s, 0]
-        if n_actions_taken == 0:
-            # first visit of s: append it to the observed states (step 5 draws from them)
-            n_states = states[0] + 1
-            states[0] = n_states
-            states[n_states] = s
-        # append a to the actions taken in s (step 6 draws from them)
-        actions[s, 0] = n_actions_taken + 1
-        actions[s, n_actions_taken + 1] = a
+        record_visit(model.actions, model.states, s, a)
     transitions[s, a, 0] = s_next
     transitions[s, a, 1] = 1 if terminal else 0
     model.rewards[s, a] = reward
@@ -100,6 +106,43 @@ def _first_occurrence_list(name: str, row: np.ndarray, bound: int) -> np.ndarray
     if np.any(padding != -1):
         raise ValueError(f"{name}: entries after the {n} listed ones must be -1")
     return items
+
+
+def listed_pairs(actions: np.ndarray, n_cells: int, n_actions: int) -> np.ndarray:
+    """Check every count-prefixed row of ``actions`` (vectorized); return the (S, A) bool mask of listed pairs."""
+    counts, items = actions[:, 0], actions[:, 1:]
+    if np.any((counts < 0) | (counts > n_actions)):
+        s = int(np.argmax((counts < 0) | (counts > n_actions)))
+        raise ValueError(f"actions[{s}, 0]: count {counts[s]} must be in [0, {n_actions}]")
+    listed = np.arange(n_actions)[None, :] < counts[:, None]
+    if np.any(items[~listed] != -1):
+        s = int(np.argwhere(~listed & (items != -1))[0, 0])
+        raise ValueError(f"actions[{s}]: entries after the {counts[s]} listed ones must be -1")
+    rows, taken = np.nonzero(listed)[0], items[listed]
+    if np.any((taken < 0) | (taken >= n_actions)):
+        s = int(rows[np.argmax((taken < 0) | (taken >= n_actions))])
+        raise ValueError(f"actions[{s}]: listed actions must be in [0, {n_actions}), got {actions[s].tolist()}")
+    hits = np.zeros((n_cells, n_actions), dtype=np.int64)
+    np.add.at(hits, (rows, taken), 1)
+    if np.any(hits > 1):
+        s = int(np.argwhere(hits > 1)[0, 0])
+        raise ValueError(f"actions[{s}]: listed actions must be distinct, got {actions[s].tolist()}")
+    return hits == 1
+
+
+def check_visit_lists(actions: np.ndarray, states: np.ndarray, observed: np.ndarray) -> None:
+    """Raise ValueError unless the lists ``actions`` and ``states`` hold exactly the pairs of ``observed`` (S, A) and
+    their states."""
+    n_cells, n_actions = observed.shape
+    listed = listed_pairs(actions, n_cells, n_actions)
+    if np.any(listed != observed):
+        s = int(np.argwhere(listed != observed)[0, 0])
+        raise ValueError(f"actions[{s}] must list exactly the actions observed in state {s}")
+    in_list = np.zeros(n_cells, dtype=bool)
+    in_list[_first_occurrence_list("states", states, n_cells)] = True
+    if np.any(in_list != observed.any(axis=1)):
+        s = int(np.argmax(in_list != observed.any(axis=1)))
+        raise ValueError(f"state {s} is {'' if in_list[s] else 'not '}in states but has {int(actions[s, 0])} actions")
 
 
 class DynaModel(ModelComponent):
@@ -163,26 +206,7 @@ class DynaModel(ModelComponent):
             raise ValueError("rewards must be finite for observed pairs and 0.0 for unobserved ones")
 
     def _observed_pairs(self) -> np.ndarray:
-        """Check every count-prefixed row of ``actions`` (vectorized); return the (S, A) bool mask of listed pairs."""
-        n_cells, n_actions = self.n_cells, self.n_actions
-        counts, items = self.actions[:, 0], self.actions[:, 1:]
-        if np.any((counts < 0) | (counts > n_actions)):
-            s = int(np.argmax((counts < 0) | (counts > n_actions)))
-            raise ValueError(f"actions[{s}, 0]: count {counts[s]} must be in [0, {n_actions}]")
-        listed = np.arange(n_actions)[None, :] < counts[:, None]
-        if np.any(items[~listed] != -1):
-            s = int(np.argwhere(~listed & (items != -1))[0, 0])
-            raise ValueError(f"actions[{s}]: entries after the {counts[s]} listed ones must be -1")
-        rows, taken = np.nonzero(listed)[0], items[listed]
-        if np.any((taken < 0) | (taken >= n_actions)):
-            s = int(rows[np.argmax((taken < 0) | (taken >= n_actions))])
-            raise ValueError(f"actions[{s}]: listed actions must be in [0, {n_actions}), got {self.actions[s].tolist()}")
-        hits = np.zeros((n_cells, n_actions), dtype=np.int64)
-        np.add.at(hits, (rows, taken), 1)
-        if np.any(hits > 1):
-            s = int(np.argwhere(hits > 1)[0, 0])
-            raise ValueError(f"actions[{s}]: listed actions must be distinct, got {self.actions[s].tolist()}")
-        return hits == 1
+        return listed_pairs(self.actions, self.n_cells, self.n_actions)
 
     @property
     def n_cells(self) -> int:

@@ -92,6 +92,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
 
     step_struct: ClassVar[type] = TreePlanningArrays
     hyperparameter_record: ClassVar[np.dtype] = HYPERPARAMETERS
+    models_continuous_state: ClassVar[bool] = True  # the tree splits the continuous state: discrete spaces refused
     # where this class can plan (PrioritizedERTSQ: inline only)
     planner_modes: tuple[str, ...] = PLANNER_MODES
 

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_ertsq.representation.discrete_spaces import discrete_state_space
 from sb3_ertsq.representation.uniform_grid import UniformGrid, cell_of, grid_for_space
 
 STATE_KEY = "state"
@@ -29,6 +30,19 @@ def discretized_space(state_space: spaces.Box, grid: UniformGrid) -> spaces.Dict
         dtype=np.float64,
     )
     return spaces.Dict({STATE_KEY: state, CELL_KEY: spaces.Discrete(grid.n_cells)})
+
+
+def state_space_of(env_space: spaces.Space) -> spaces.Box:
+    """The Box of the points i_t of an env's observations: a Box itself, or the values of a discrete space
+    (:mod:`~sb3_ertsq.representation.discrete_spaces`)."""
+    if isinstance(env_space, spaces.Box):
+        return env_space
+    return discrete_state_space(env_space)
+
+
+def pair_space(env_space: spaces.Space, grid: UniformGrid) -> spaces.Dict:
+    """The ``{"state", "cell"}`` space of an env whose observations are in ``env_space`` (a Box or a discrete space)."""
+    return discretized_space(state_space_of(env_space), grid)
 
 
 def is_discretized_space(space: spaces.Space) -> bool:

@@ -4,7 +4,7 @@
 - any other id or a gymnasium env -> :class:`~sb3_ertsq.vec_env.gym_vec_env.GymVecEnv` (the env's ``step``, then
   discrete(·) and Monitor's statistics in one compiled call);
 - a gymnasium ``VectorEnv`` (``gym.make_vec``) -> :class:`~sb3_ertsq.vec_env.gym_vec_env.GymVectorVecEnv`;
-- a VecEnv of Box observations -> :class:`VecDiscretizeObservation` (in-process); to discretize inside
+- a VecEnv of Box or discrete observations -> :class:`VecDiscretizeObservation` (in-process); to discretize inside
   ``SubprocVecEnv`` workers instead, build it with ``make_vec_env(..., wrapper_class=DiscretizeObservation)``;
 - a VecEnv that is already discretized -> used as it is, after checking its grid.
 """
@@ -20,6 +20,7 @@ from gymnasium.vector import VectorEnv
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from sb3_ertsq.representation.discrete_spaces import discrete_grid, is_discrete_space
 from sb3_ertsq.representation.discretize import (
     STATE_KEY,
     DiscretizeObservation,
@@ -39,10 +40,14 @@ def _check_spaces(observation_space: spaces.Space, action_space: spaces.Space) -
             f"tabular algorithms need a Discrete action space starting at 0 (its actions are Q-table columns), got "
             f"{action_space}; wrap the env in an ActionWrapper that adds {int(action_space.start)}"
         )
-    if not (isinstance(observation_space, spaces.Box) or is_discretized_space(observation_space)):
+    if not (
+        isinstance(observation_space, spaces.Box)
+        or is_discrete_space(observation_space)
+        or is_discretized_space(observation_space)
+    ):
         raise TypeError(
-            "tabular algorithms need a flat Box observation space (or one already discretized by DiscretizeObservation), "
-            f"got {observation_space}"
+            "tabular algorithms need a flat Box observation space, a discrete one (Discrete, MultiDiscrete, MultiBinary, "
+            f"or a Tuple or Dict of them), or one discretized by sb3_ertsq's DiscretizeObservation; got {observation_space}"
         )
 
 
@@ -70,7 +75,15 @@ def _vec_env_grid(venv: VecEnv) -> UniformGrid | None:
 def resolve_grid(
     space: spaces.Space, bins: int | Sequence[int] | None, bounds: Bounds | None, env: gym.Env | VectorEnv | VecEnv | None
 ) -> UniformGrid:
-    """The grid for ``space`` from explicit ``bins``, else the env's ``default_bins``, else 10 per dimension."""
+    """The grid for ``space`` from explicit ``bins``, else the env's ``default_bins``, else 10 per dimension; a
+    discrete space's own grid, one cell per value (``bins`` and ``bounds`` have nothing to choose there)."""
+    if is_discrete_space(space):
+        if bins is not None or bounds is not None:
+            raise ValueError(
+                f"the observation space {space} is discrete: the table has one row per value, so bins and bounds do "
+                f"not apply; leave them out (got bins={bins!r}, bounds={bounds!r})"
+            )
+        return discrete_grid(space)
     if bins is None and env is not None:
         bins = _declared_bins(env)
     return grid_for_space(space, DEFAULT_BINS if bins is None else bins, bounds)

@@ -25,7 +25,14 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY, DiscretizeObservation, discretized_space
+from sb3_ertsq.representation.discrete_spaces import is_discrete_space, observation_point
+from sb3_ertsq.representation.discretize import (
+    CELL_KEY,
+    STATE_KEY,
+    DiscretizeObservation,
+    discretized_space,
+    state_space_of,
+)
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 from sb3_ertsq.vec_env.gym_kernels import (
     BAD_SHAPE,
@@ -45,15 +52,11 @@ from sb3_ertsq.vec_env.transitions import TransitionSource
 EMULATED_WRAPPERS: tuple[type, ...] = (DiscretizeObservation, Monitor)
 
 
-def _as_state(obs: Any) -> np.ndarray:
-    return np.asarray(obs, dtype=np.float64).ravel()
-
-
 class _GymTransitions(VecEnv, TransitionSource):
     """What both fast-path VecEnvs share: the workspaces, the episode infos and the VecEnv plumbing.
 
     :param n_envs: number of env copies
-    :param state_space: the Box observation space of one copy
+    :param env_space: the observation space of one copy (a flat Box, or a discrete space)
     :param action_space: the Discrete action space of one copy
     :param grid: the grid of discrete(·)
     :param episode_statistics: write Monitor's ``"episode"`` into the infos of ended episodes
@@ -66,17 +69,19 @@ class _GymTransitions(VecEnv, TransitionSource):
     def __init__(
         self,
         n_envs: int,
-        state_space: gym.spaces.Box,
+        env_space: gym.spaces.Space,
         action_space: gym.spaces.Space,
         grid: UniformGrid,
         episode_statistics: bool,
         spec: Any,
     ) -> None:
+        state_space = state_space_of(env_space)
         n_dims = int(np.prod(state_space.shape))
         if grid.n_dims != n_dims:
             raise ValueError(f"grid {grid} has {grid.n_dims} dimensions but the observations have {n_dims}")
         self.grid = grid
-        self.env_observation_space = state_space  # the space beneath discrete(·)
+        self.env_observation_space = env_space  # the space beneath discrete(·)
+        self._discrete = is_discrete_space(env_space)
         self.episode_statistics = episode_statistics
         self.env_id = getattr(spec, "id", None)
         limit = getattr(spec, "max_episode_steps", None)
@@ -116,8 +121,14 @@ class _GymTransitions(VecEnv, TransitionSource):
         self._bind_views()
 
     # ---- shared bookkeeping ---------------------------------------------------------------------------------
+    def _as_state(self, obs: Any) -> np.ndarray:
+        """The point i_t of one copy's observation (float64, (d,)): a Box's values, or a discrete space's."""
+        if self._discrete:
+            return observation_point(self.env_observation_space, obs)
+        return np.asarray(obs, dtype=np.float64).ravel()
+
     def _store(self, obs: Any, k: int, rows: int) -> None:
-        state = _as_state(obs)
+        state = self._as_state(obs)
         if store_state(state, k, rows, self._floats, self._ints) == BAD_SHAPE:
             raise self._shape_error(obs)
 
@@ -197,7 +208,7 @@ class GymVecEnv(_GymTransitions):
     ``get_attr``/``set_attr``/``env_method`` reach the env through its wrappers. The env's own info dict is passed
     on every step.
 
-    :param env: the gymnasium env (flat Box observations, Discrete actions)
+    :param env: the gymnasium env (flat Box or discrete observations, Discrete actions)
     :param grid: the grid of discrete(·)
     :param episode_statistics: write Monitor's ``"episode"`` infos (False when the env has its own ``Monitor``)
     """
@@ -205,12 +216,12 @@ class GymVecEnv(_GymTransitions):
     def __init__(self, env: gym.Env, grid: UniformGrid, episode_statistics: bool = True) -> None:
         self.env = env
         space = env.observation_space
-        assert isinstance(space, gym.spaces.Box)
         super().__init__(1, space, env.action_space, grid, episode_statistics, env.spec)
         self._env_step = env.step
         # The step's infos: one list whose dict is the env's own, replaced on every step (no new list to announce).
         self.infos = [{}]
-        self._record = self._record_entry_point(space)
+        # a discrete space's observations (ints, tuples) take the converting path
+        self._record = self._record_entry_point(space) if isinstance(space, gym.spaces.Box) else None
 
     def _record_entry_point(self, space: gym.spaces.Box) -> Any:
         """:func:`record_one` compiled for observations of the space's dtype, entered without numba's type dispatch
@@ -225,10 +236,13 @@ class GymVecEnv(_GymTransitions):
         if self._needs_reset:
             raise self._reset_needed()
         obs, reward, terminated, truncated, info = self._env_step(actions[0])
-        try:
-            done = self._record(obs, reward, terminated, truncated, self._floats, self._ints, self._flags)
-        except TypeError:
+        if self._record is None:
             done = self._record_converted(obs, reward, terminated, truncated)
+        else:
+            try:
+                done = self._record(obs, reward, terminated, truncated, self._floats, self._ints, self._flags)
+            except TypeError:
+                done = self._record_converted(obs, reward, terminated, truncated)
         self.infos[0] = info
         if done:
             if done == BAD_SHAPE:
@@ -244,7 +258,7 @@ class GymVecEnv(_GymTransitions):
             reward = float(reward)
         except (TypeError, ValueError):
             raise TypeError(f"{self.env_id or 'the env'} returned the reward {reward!r}, which is not a number") from None
-        state = _as_state(obs)
+        state = self._as_state(obs)
         return int(record_one(state, reward, bool(terminated), bool(truncated), self._floats, self._ints, self._flags))
 
     def reset(self) -> VecEnvObs:
@@ -302,14 +316,18 @@ class GymVectorVecEnv(_GymTransitions):
     seeds copy k with ``s + k`` at the next ``reset()``, as DummyVecEnv does; infos are ``{}`` except for ended
     copies, whose info is the copy's own (unbatched) plus the keys that DummyVecEnv(Monitor(...)) adds.
 
-    :param vector_env: the gymnasium vector env (flat Box observations, Discrete actions per copy)
+    :param vector_env: the gymnasium vector env (flat Box, Discrete or MultiDiscrete observations, Discrete actions
+        per copy)
     :param grid: the grid of discrete(·)
     """
 
     def __init__(self, vector_env: VectorEnv, grid: UniformGrid) -> None:
         space, action_space = vector_env.single_observation_space, vector_env.single_action_space
-        if not isinstance(space, gym.spaces.Box):
-            raise TypeError(f"tabular algorithms need a flat Box observation space per copy, got {space}")
+        if not isinstance(space, (gym.spaces.Box, gym.spaces.Discrete, gym.spaces.MultiDiscrete)):
+            raise TypeError(
+                f"a gymnasium vector env's observations must be a flat Box, Discrete or MultiDiscrete space per copy, "
+                f"got {space}; pass the env itself, or an SB3 VecEnv of it"
+            )
         mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self.autoreset_mode = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
         base = vector_env.unwrapped
@@ -328,7 +346,7 @@ class GymVectorVecEnv(_GymTransitions):
         if self._needs_reset:
             raise self._reset_needed()
         obs, rewards, terminations, truncations, infos = self.vector_env.step(actions)
-        if type(obs) is not np.ndarray:
+        if type(obs) is not np.ndarray or self._discrete:
             obs = np.asarray(obs, dtype=np.float64)
         n_done = record_all(
             obs.reshape(self.n_envs, -1), np.asarray(rewards, dtype=np.float64), terminations, truncations,
