@@ -310,8 +310,9 @@ def test_a_killed_workers_trial_is_failed_and_retried_with_its_parameters(tmp_pa
     study, _ = _signal_mid_trial(tmp_path, signal.SIGKILL)
     dead = study.get_trials(states=(TrialState.RUNNING,))[0]
     settings = SweepSettings(
-        "qlearning", "MazeEnv-v0", n_trials=1, max_total_trials=1, n_timesteps=2_000, study_name="s", output_dir=str(tmp_path)
-    )
+        "qlearning", "MazeEnv-v0", n_trials=1, max_total_trials=1, n_timesteps=2_000, study_name="s", output_dir=str(tmp_path),
+        continue_study=True,  # a shorter budget than the killed worker's endless one
+    )  # fmt: skip
     study = run_sweep(settings, log=quiet)
     trials = study.get_trials()
     assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
@@ -360,7 +361,8 @@ def test_a_paused_worker_whose_trial_was_taken_drops_it_and_goes_on(tmp_path):
         paused.send_signal(signal.SIGSTOP)
         time.sleep(3)  # silent past the grace period
         other = SweepSettings("qlearning", "MazeEnv-v0", n_trials=1, n_timesteps=2000, study_name="s",
-                              output_dir=str(tmp_path), heartbeat_interval=0.5, grace_period=2)  # fmt: skip
+                              output_dir=str(tmp_path), heartbeat_interval=0.5, grace_period=2,
+                              continue_study=True)  # (a shorter budget than the paused worker's)  # fmt: skip
         run_sweep(other, log=quiet)  # reaps the paused worker's trial, and runs its retry
         paused.send_signal(signal.SIGCONT)
         _, err = paused.communicate(timeout=300)
@@ -644,7 +646,8 @@ def test_a_killed_workers_postgresql_trial_is_retried_by_optunas_heartbeat(tmp_p
     finally:
         worker.kill()
     time.sleep(3)  # past the grace period
-    assert main(["sweep", *common, "--n-trials", "1", "--n-timesteps", "2000", "--n-evaluations", "1"]) == 0
+    # --continue: a shorter budget than the killed worker's endless one
+    assert main(["sweep", *common, "--n-trials", "1", "--n-timesteps", "2000", "--n-evaluations", "1", "--continue"]) == 0
     trials = pg_trials(name)
     assert trials[0].state == TrialState.FAIL
     retried = [t for t in trials[1:] if t.params == trials[0].params]

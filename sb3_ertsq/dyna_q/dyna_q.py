@@ -185,7 +185,7 @@ class DynaQ(TabularAlgorithm):
     :param planning_steps: N, planning updates per real step, in [0, 100000]
     :param transition_model: ``"last"``, the paper's last-seen model (Algorithm 1: Model(s, a) is the last transition
         seen), or ``"sample"``, the counted outcomes of each (s, a), planning drawing one by its count with its mean
-        reward (:mod:`sb3_ertsq.models.sample_model`): for envs whose transitions are random (FrozenLake's ice)
+        reward (:class:`~sb3_ertsq.models.sample_model.SampleModel`): for envs whose transitions are random (FrozenLake's ice)
     :param max_outcomes: with ``"sample"``, the distinct outcomes (s', terminal) kept per (s, a), in [1, 1024] (when
         all are taken a new one replaces the rarest)
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
