@@ -108,6 +108,15 @@ def _first_occurrence_list(name: str, row: np.ndarray, bound: int) -> np.ndarray
     return items
 
 
+def empty_visit_lists(n_cells: int, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
+    """The lists ``actions`` (S, A + 1) and ``states`` (S + 1,) of a model that has observed nothing."""
+    actions = np.full((n_cells, n_actions + 1), -1, dtype=np.int64)
+    actions[:, 0] = 0
+    states = np.full(n_cells + 1, -1, dtype=np.int64)
+    states[0] = 0
+    return actions, states
+
+
 def listed_pairs(actions: np.ndarray, n_cells: int, n_actions: int) -> np.ndarray:
     """Check every count-prefixed row of ``actions`` (vectorized); return the (S, A) bool mask of listed pairs."""
     counts, items = actions[:, 0], actions[:, 1:]
@@ -169,10 +178,7 @@ class DynaModel(ModelComponent):
         self.transitions = np.zeros((n_cells, n_actions, 2), dtype=np.int64)
         self.transitions[:, :, 0] = -1
         self.rewards = np.zeros((n_cells, n_actions), dtype=np.float64)
-        self.actions = np.full((n_cells, n_actions + 1), -1, dtype=np.int64)
-        self.actions[:, 0] = 0
-        self.states = np.full(n_cells + 1, -1, dtype=np.int64)
-        self.states[0] = 0
+        self.actions, self.states = empty_visit_lists(n_cells, n_actions)
 
     @classmethod
     def array_bytes(cls, **config: Any) -> int:

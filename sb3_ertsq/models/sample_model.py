@@ -38,7 +38,7 @@ from sb3_ertsq.core.rng import randint
 from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.core.validation import check_int
 from sb3_ertsq.models.component import ModelComponent
-from sb3_ertsq.models.dyna_model import check_visit_lists, record_visit
+from sb3_ertsq.models.dyna_model import check_visit_lists, empty_visit_lists, record_visit
 
 ARRAY_NAMES = ("outcomes", "counts", "reward_sums", "actions", "states")
 # The most outcomes a pair may keep (a FrozenLake move has 3, a Blackjack hit up to 10 card values)
@@ -132,10 +132,7 @@ class SampleModel(ModelComponent):
         self.outcomes[..., 0] = -1
         self.counts = np.zeros((n_cells, n_actions, max_outcomes), dtype=np.int64)
         self.reward_sums = np.zeros((n_cells, n_actions, max_outcomes), dtype=np.float64)
-        self.actions = np.full((n_cells, n_actions + 1), -1, dtype=np.int64)
-        self.actions[:, 0] = 0
-        self.states = np.full(n_cells + 1, -1, dtype=np.int64)
-        self.states[0] = 0
+        self.actions, self.states = empty_visit_lists(n_cells, n_actions)
 
     @classmethod
     def array_bytes(cls, **config: Any) -> int:
