@@ -5,6 +5,8 @@
 #
 #   bash .ci/check_install.sh [python]       (default: .venv/bin/python, which has `build`; TORCH_SPEC as in make)
 set -euo pipefail
+# nothing of a checkout on the path: the venvs must find the package in the wheel they installed
+unset PYTHONPATH
 cd "$(dirname "$0")/.."
 ROOT=$(pwd)
 PYTHON=${1:-.venv/bin/python}

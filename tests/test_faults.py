@@ -897,11 +897,11 @@ def test_a_model_that_would_not_load_is_not_saved(tmp_path: Path) -> None:
 @pytest.mark.parametrize("planner", ["lockstep", "async"])
 def test_too_large_values_are_refused_with_a_planner_process_too(tmp_path: Path, planner: str) -> None:
     """An observation of 1e200 (its Δi's square would overflow the tree's sums) is refused by the learner's half of
-    the step, and the model saves and loads."""
+    the step; the planner first learns every step handed to it (119, as inline), and the model saves and loads."""
     model = ERTSQ(Poisoned(at=120, where="observation", value=1e200), seed=0, bins=4, planner=planner)
     with pytest.raises(NonFiniteValueError, match=r"beyond ±1e\+100") as caught:
         model.learn(1000)
     assert "at timestep 120" in str(caught.value)
     model.save(tmp_path / "after.zip")
     model.close()
-    assert ERTSQ.load(tmp_path / "after.zip").tree_model.n_inserts >= 100
+    assert ERTSQ.load(tmp_path / "after.zip").tree_model.n_inserts == 119

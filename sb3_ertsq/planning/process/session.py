@@ -17,14 +17,14 @@ from typing import Any
 import numpy as np
 
 from sb3_ertsq.common.kernels import STAT_PLANNING_TD, STAT_PLANNING_UPDATES
-from sb3_ertsq.core.faults import OK
+from sb3_ertsq.core.faults import OK, NonFiniteValueError
 from sb3_ertsq.core.structs import bind_kernel, make_struct
 from sb3_ertsq.models.repair import prepare_repairs, repair_state_memory, repair_tree
 from sb3_ertsq.models.state_memory import StateMemory
 from sb3_ertsq.models.tree.model import TreeModel
 from sb3_ertsq.planning.process import kernels as pk
 from sb3_ertsq.planning.process.planner import PlannerProcess
-from sb3_ertsq.planning.process.protocol import PlannerTimeoutError
+from sb3_ertsq.planning.process.protocol import PlannerError, PlannerTimeoutError
 from sb3_ertsq.planning.process.shared_arrays import SharedBlock
 from sb3_ertsq.representation.base import Representation
 
@@ -157,6 +157,11 @@ class PlannerSession:
         """After Ctrl-C, a fault or a planner error: leave no process behind, then mend a half-changed tree or I_R."""
         if self.planner is None:
             return
+        if isinstance(error, NonFiniteValueError) and not self.planner.fault:
+            # a step the learner refused: the planner is sound, so it first learns every step handed to it before
+            # (else a model saved now would lack up to planner_window steps of the tree's data)
+            with contextlib.suppress(PlannerError):
+                self.planner.end_learn()
         self.fold_statistics(stats)
         self.stop(graceful=not isinstance(error, PlannerTimeoutError))
         # a planner that died mid-update may have left the tree or I_R half-changed: check, and mend
