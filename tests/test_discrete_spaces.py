@@ -201,3 +201,21 @@ def test_a_file_whose_env_space_does_not_fit_its_grid_is_refused(tmp_path: Any) 
             archive.writestr(name, content)
     with pytest.raises(DamagedModelFileError, match="does not fit the grid"):
         QLearning.load(tmp_path / "bad.zip")
+
+
+@pytest.mark.parametrize("env_id", list(TOY_TEXT))
+def test_the_toy_text_envs_steps_take_the_compiled_entry_not_the_converting_path(
+    env_id: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each step's values are written into the float64 point and go to the compiled entry directly (int rewards
+    included): the converting path, a Python fallback, is never taken."""
+    from sb3_ertsq.vec_env.gym_vec_env import GymVecEnv
+
+    def refuse(*args: Any) -> int:
+        raise AssertionError("the converting path was taken")
+
+    monkeypatch.setattr(GymVecEnv, "_record_converted", refuse)
+    model = QLearning(env_id, seed=0)
+    assert isinstance(model.get_env(), GymVecEnv)
+    model.learn(500)
+    assert model.num_timesteps == 500

@@ -13,6 +13,7 @@ every table and kernel.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -75,6 +76,28 @@ def observation_point(space: spaces.Space, observation: Any) -> np.ndarray:
     if isinstance(space, spaces.Dict):
         return np.concatenate([observation_point(part, observation[key]) for key, part in space.spaces.items()])
     return np.asarray(observation, dtype=np.float64).reshape(-1)
+
+
+def point_writer(space: spaces.Space, point: np.ndarray) -> Callable[[Any], np.ndarray]:
+    """A function that writes one observation of the discrete ``space`` into ``point`` (float64, (d,)) and returns
+    it: one assignment for a Discrete, a flat MultiDiscrete or MultiBinary, or a Tuple of Discrete spaces (the
+    toy-text envs), :func:`observation_point` for the others."""
+    if isinstance(space, spaces.Discrete):
+
+        def write_value(observation: Any) -> np.ndarray:
+            point[0] = observation
+            return point
+
+        return write_value
+    flat = isinstance(space, (spaces.MultiDiscrete, spaces.MultiBinary)) or (
+        isinstance(space, spaces.Tuple) and all(isinstance(part, spaces.Discrete) for part in space.spaces)
+    )
+
+    def write_values(observation: Any) -> np.ndarray:
+        point[:] = observation if flat else observation_point(space, observation)
+        return point
+
+    return write_values
 
 
 def observation_points(space: spaces.Space, observation: Any) -> tuple[np.ndarray, bool]:

@@ -25,7 +25,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_ertsq.representation.discrete_spaces import is_discrete_space, observation_point
+from sb3_ertsq.representation.discrete_spaces import is_discrete_space, observation_point, point_writer
 from sb3_ertsq.representation.discretize import (
     CELL_KEY,
     STATE_KEY,
@@ -220,8 +220,11 @@ class GymVecEnv(_GymTransitions):
         self._env_step = env.step
         # The step's infos: one list whose dict is the env's own, replaced on every step (no new list to announce).
         self.infos = [{}]
-        # a discrete space's observations (ints, tuples) take the converting path
-        self._record = self._record_entry_point(space) if isinstance(space, gym.spaces.Box) else None
+        # a discrete space's values are written into one float64 point, which takes the same compiled call
+        self._write = None if isinstance(space, gym.spaces.Box) else point_writer(space, np.zeros(self.n_dims))
+        self._record = self._record_entry_point(
+            space if isinstance(space, gym.spaces.Box) else gym.spaces.Box(-np.inf, np.inf, (self.n_dims,), np.float64)
+        )
 
     def _record_entry_point(self, space: gym.spaces.Box) -> Any:
         """:func:`record_one` compiled for observations of the space's dtype, entered without numba's type dispatch
@@ -236,13 +239,13 @@ class GymVecEnv(_GymTransitions):
         if self._needs_reset:
             raise self._reset_needed()
         obs, reward, terminated, truncated, info = self._env_step(actions[0])
-        if self._record is None:
+        point = obs if self._write is None else self._written(obs)
+        if type(reward) is int:  # (the toy-text envs' rewards: the compiled entry takes a float only)
+            reward = float(reward)
+        try:
+            done = self._record(point, reward, terminated, truncated, self._floats, self._ints, self._flags)
+        except TypeError:
             done = self._record_converted(obs, reward, terminated, truncated)
-        else:
-            try:
-                done = self._record(obs, reward, terminated, truncated, self._floats, self._ints, self._flags)
-            except TypeError:
-                done = self._record_converted(obs, reward, terminated, truncated)
         self.infos[0] = info
         if done:
             if done == BAD_SHAPE:
@@ -251,6 +254,15 @@ class GymVecEnv(_GymTransitions):
             obs, self.reset_infos[0] = self.env.reset()
             self._store(obs, 0, RESET_ROW)
         return done
+
+    def _written(self, obs: Any) -> Any:
+        """A discrete space's observation written into the float64 point (None where it is not one: the converting
+        path then says what is wrong)."""
+        assert self._write is not None
+        try:
+            return self._write(obs)
+        except (TypeError, ValueError):
+            return None
 
     def _record_converted(self, obs: Any, reward: Any, terminated: Any, truncated: Any) -> int:
         """The step of an observation not of the space's dtype (or not an array), or of an unusual reward type."""
