@@ -85,10 +85,13 @@ def raw_steps(env_id: str, steps: int) -> tuple[float, float]:
     return elapsed
 
 
-def learn_steps(algo: type, env_id: str, bounds: Any, fast: bool, steps: int, *, workdir: Path) -> tuple[float, float]:
-    """Wall and CPU seconds of ``learn(steps)`` of a fresh model (only the learn call is timed)."""
-    env: Any = gym.make(env_id) if fast else make_dummy_vec_env(env_id, BINS, bounds)
-    model = algo(env, bins=BINS, bounds=bounds, seed=SEED)
+def learn_steps(
+    algo: type, env_id: str, bounds: Any, fast: bool, steps: int, *, workdir: Path, bins: int | None = BINS
+) -> tuple[float, float]:
+    """Wall and CPU seconds of ``learn(steps)`` of a fresh model (only the learn call is timed; ``bins`` None for a
+    discrete space, which has one cell per value)."""
+    env: Any = gym.make(env_id) if fast else make_dummy_vec_env(env_id, bins, bounds)
+    model = algo(env, bins=bins, bounds=bounds, seed=SEED)
     counting = Counting()
     callback = CallbackList([CheckpointCallback(save_freq=10**9, save_path=str(workdir)), counting])
     wall, cpu = time.perf_counter(), time.process_time()
@@ -101,22 +104,26 @@ def learn_steps(algo: type, env_id: str, bounds: Any, fast: bool, steps: int, *,
     return elapsed
 
 
-def cases(scale: float, workdir: Path) -> list[tuple[str, str, str, int, Callable[[int], tuple[float, float]]]]:
+def cases(
+    scale: float, workdir: Path, envs: list[Any] = ENVS, learners: list[Any] = LEARNERS, bins: int | None = BINS
+) -> list[tuple[str, str, str, int, Callable[[int], tuple[float, float]]]]:
     """(env id, key, label, steps, run(steps)) of every case."""
     out: list[tuple[str, str, str, int, Callable[[int], tuple[float, float]]]] = []
-    for env_id, bounds, steps in ENVS:
+    for env_id, bounds, steps in envs:
         n = max(500, int(steps * scale))
         out.append((env_id, RAW, "raw `env.step` (gym.make)", n, functools.partial(raw_steps, env_id)))
-        for key, label, algo, fast, share in LEARNERS:
-            run = functools.partial(learn_steps, algo, env_id, bounds, fast, workdir=workdir)
+        for key, label, algo, fast, share in learners:
+            run = functools.partial(learn_steps, algo, env_id, bounds, fast, workdir=workdir, bins=bins)
             out.append((env_id, key, label, max(500, int(n * share)), run))
     return out
 
 
-def measure(rounds: int, scale: float) -> tuple[dict[tuple[str, str], list[tuple[float, float]]], list[Any]]:
+def measure(
+    rounds: int, scale: float, envs: list[Any] = ENVS, learners: list[Any] = LEARNERS, bins: int | None = BINS
+) -> tuple[dict[tuple[str, str], list[tuple[float, float]]], list[Any]]:
     """Steps/s (wall, CPU) of every case in every round; the cases round-robin, the order rotated each round."""
     with tempfile.TemporaryDirectory() as tmp:
-        all_cases = cases(scale, Path(tmp))
+        all_cases = cases(scale, Path(tmp), envs, learners, bins)
         # untimed warm-up: numba compiles or loads every kernel, gymnasium builds its envs once
         for _, _, _, _, run in all_cases:
             run(500)
