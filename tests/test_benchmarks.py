@@ -75,6 +75,20 @@ def test_gym_envs_quick_run_writes_every_case(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_toy_text_quick_run_writes_every_case(tmp_path: Path) -> None:
+    """`bench_toy_text.py --quick --output X` exits 0; X has a row per case and env and the ratios to raw env.step."""
+    output = tmp_path / "bench.md"
+    result = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_toy_text.py"), "--quick", "--output",
+                             str(output)], cwd=tmp_path, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [line for line in output.read_text().splitlines() if line.startswith("| ")]
+    for env_id in ("FrozenLake-v1", "Taxi-v4", "CliffWalking-v1", "Blackjack-v1"):
+        for label in ("raw `env.step`", "`QLearning.learn()`", "`ERQLearning.learn()`", "`DynaQ.learn()`"):
+            assert any(row.startswith(f"| {label}") and f"`{env_id}`" in row for row in rows), (label, env_id)
+        assert any(row.startswith("| `DynaQ.learn()` / raw `env.step` |") and f"`{env_id}`" in row for row in rows)
+
+
+@pytest.mark.slow
 def test_load_memory_quick_run_measures_a_load(tmp_path: Path) -> None:
     """`bench_load_memory.py --quick` exits 0 and reports the load of a valid model: loaded, its peak as a multiple of
     the arrays' bytes (at least the model's own copy of them)."""
