@@ -224,22 +224,31 @@ def report_path(args: argparse.Namespace) -> Path | None:
     return None if args.quick else ROOT / "docs" / "benchmarks.md"
 
 
-def main(argv: list[str] | None = None) -> int:
+def run_benchmark(
+    argv: list[str] | None, write_report: Callable[..., str], section: str, envs: list[Any] = ENVS,
+    learners: list[Any] = LEARNERS, bins: int | None = BINS,
+) -> int:  # fmt: skip
+    """Measure ``envs`` x ``learners`` as the command line says and write ``write_report``'s text to its section of
+    docs/benchmarks.md (or where --output says)."""
     args = parse_args(argv)
-    # ERTS-Q's defaults are the paper's mountain-car settings: on these envs its tree may not split within a timed
-    # budget, which it warns about; the speed is then that of a small tree (the report says so)
-    warnings.filterwarnings("ignore", message=r".*the tree model has not split")
     rounds = 1 if args.quick else args.rounds
     if rounds < 1:
         raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
-    rates, all_cases = measure(rounds, 0.01 if args.quick else 1.0)
-    text = report(rates, all_cases, rounds, args.quick)
+    rates, all_cases = measure(rounds, 0.01 if args.quick else 1.0, envs, learners, bins)
+    text = write_report(rates, all_cases, rounds, args.quick)
     target = report_path(args)
     if target is None:
         print(text)
     else:
-        update_section(target, "gym-envs", text, "Benchmarks")
+        update_section(target, section, text, "Benchmarks")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    # ERTS-Q's defaults are the paper's mountain-car settings: on these envs its tree may not split within a timed
+    # budget, which it warns about; the speed is then that of a small tree (the report says so)
+    warnings.filterwarnings("ignore", message=r".*the tree model has not split")
+    return run_benchmark(argv, report, "gym-envs")
 
 
 if __name__ == "__main__":

@@ -23,11 +23,10 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_gym_envs import RAW, SEED, measure, parse_args, report_path  # noqa: E402
+from bench_gym_envs import RAW, SEED, run_benchmark  # noqa: E402
 
 from sb3_ertsq import DynaQ, ERQLearning, QLearning  # noqa: E402
 from sb3_ertsq.experiment.provenance import machine, versions  # noqa: E402
-from sb3_ertsq.experiment.report import update_section  # noqa: E402
 
 # (env id, grid bounds (none: a discrete space), steps timed per case and round)
 ENVS: list[tuple[str, Any, int]] = [
@@ -100,18 +99,7 @@ def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: l
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    rounds = 1 if args.quick else args.rounds
-    if rounds < 1:
-        raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
-    rates, all_cases = measure(rounds, 0.01 if args.quick else 1.0, ENVS, LEARNERS, bins=None)
-    text = report(rates, all_cases, rounds, args.quick)
-    target = report_path(args)
-    if target is None:
-        print(text)
-    else:
-        update_section(target, "toy-text", text, "Benchmarks")
-    return 0
+    return run_benchmark(argv, report, "toy-text", ENVS, LEARNERS, bins=None)
 
 
 if __name__ == "__main__":
