@@ -136,8 +136,25 @@ def measure(
     return rates, all_cases
 
 
-def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: list[Any], rounds: int, quick: bool) -> str:
+def report_head(title: str, script: str, command: str, quick: bool) -> list[str]:
+    """The lines every benchmark report opens with: its title, the command that wrote it, the machine and versions."""
     info, packages = machine(), versions()
+    return [
+        f"## {title}",
+        "",
+        f"Written by `benchmarks/{script}`; do not edit by hand, rerun it. Command:",
+        "",
+        f"```bash\n{command}\n```",
+        "",
+        *(["**Quick smoke run: budgets too small for the figures to mean anything.**", ""] if quick else []),
+        f"Machine: {info['cpu']}, {info['usable_cores']} usable of {info['logical_cores']} logical cores, "
+        f"{info['os']}, Python {info['python']}; "
+        + ", ".join(f"{name} {version}" for name, version in packages.items())
+        + f"; commit {info['commit']}; {info['date']}.",
+    ]
+
+
+def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: list[Any], rounds: int, quick: bool) -> str:
     command = f"python benchmarks/bench_gym_envs.py{' --quick' if quick else f' --rounds {rounds}'}"
     rows = []
     for env_id, key, label, steps, _ in all_cases:
@@ -165,17 +182,7 @@ def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: l
                 )
     return "\n".join(
         [
-            "## Gymnasium envs through learn(): the fast path",
-            "",
-            "Written by `benchmarks/bench_gym_envs.py`; do not edit by hand, rerun it. Command:",
-            "",
-            f"```bash\n{command}\n```",
-            "",
-            *(["**Quick smoke run: budgets too small for the figures to mean anything.**", ""] if quick else []),
-            f"Machine: {info['cpu']}, {info['usable_cores']} usable of {info['logical_cores']} logical cores, "
-            f"{info['os']}, Python {info['python']}; "
-            + ", ".join(f"{name} {version}" for name, version in packages.items())
-            + f"; commit {info['commit']}; {info['date']}.",
+            *report_head("Gymnasium envs through learn(): the fast path", "bench_gym_envs.py", command, quick),
             "",
             verdict,
             "",

@@ -23,10 +23,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_gym_envs import RAW, SEED, run_benchmark  # noqa: E402
+from bench_gym_envs import RAW, SEED, report_head, run_benchmark  # noqa: E402
 
 from sb3_ertsq import DynaQ, ERQLearning, QLearning  # noqa: E402
-from sb3_ertsq.experiment.provenance import machine, versions  # noqa: E402
 
 # (env id, grid bounds (none: a discrete space), steps timed per case and round)
 ENVS: list[tuple[str, Any, int]] = [
@@ -44,7 +43,6 @@ LEARNERS: list[tuple[str, str, type, bool, float]] = [
 
 
 def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: list[Any], rounds: int, quick: bool) -> str:
-    info, packages = machine(), versions()
     command = f"python benchmarks/bench_toy_text.py{' --quick' if quick else f' --rounds {rounds}'}"
     rows, ratio_rows = [], []
     for env_id, key, label, steps, _ in all_cases:
@@ -61,17 +59,7 @@ def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: l
             )
     return "\n".join(
         [
-            "## Toy-text envs through learn()",
-            "",
-            "Written by `benchmarks/bench_toy_text.py`; do not edit by hand, rerun it. Command:",
-            "",
-            f"```bash\n{command}\n```",
-            "",
-            *(["**Quick smoke run: budgets too small for the figures to mean anything.**", ""] if quick else []),
-            f"Machine: {info['cpu']}, {info['usable_cores']} usable of {info['logical_cores']} logical cores, "
-            f"{info['os']}, Python {info['python']}; "
-            + ", ".join(f"{name} {version}" for name, version in packages.items())
-            + f"; commit {info['commit']}; {info['date']}.",
+            *report_head("Toy-text envs through learn()", "bench_toy_text.py", command, quick),
             "",
             f"### Env steps per second (median of {rounds}, round-robin)",
             "",
