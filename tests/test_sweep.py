@@ -7,6 +7,7 @@ import csv
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 import uuid
@@ -305,7 +306,6 @@ def _signal_mid_trial(tmp_path: Path, sig: int, attempts: int = 1) -> tuple[optu
 def test_a_killed_workers_trial_is_failed_and_retried_with_its_parameters(tmp_path):
     """SIGKILL mid-trial leaves the trial RUNNING in the journal; the next worker fails it with the reason and runs it
     again with the same parameters and seed; the dead trial does not count against --max-total-trials."""
-    import signal
 
     study, _ = _signal_mid_trial(tmp_path, signal.SIGKILL)
     dead = study.get_trials(states=(TrialState.RUNNING,))[0]
@@ -343,7 +343,6 @@ def test_a_trial_whose_heartbeat_stopped_is_reaped(tmp_path):
 def test_a_paused_worker_whose_trial_was_taken_drops_it_and_goes_on(tmp_path):
     """A worker stopped (SIGSTOP, a laptop's suspend) past the grace period has its trial reaped and retried by
     another; when it resumes it drops that trial with a warning and runs the rest of its --n-trials (exit 0)."""
-    import signal
     import time
 
     args = ["--algo", "qlearning", "--env", "MazeEnv-v0", "--n-trials", "2", "--n-timesteps", "400000"]
@@ -417,7 +416,6 @@ def test_a_pid_is_trusted_only_in_its_own_pid_namespace_and_boot(tmp_path):
 
 
 def test_ctrl_c_leaves_no_trial_running(tmp_path):
-    import signal
 
     # again, as a user would: one SIGINT was lost once under load (FACTS.md: numba's dispatcher can swallow one) when it
     # lands outside learn()'s deferral, while the model is built
@@ -425,6 +423,72 @@ def test_ctrl_c_leaves_no_trial_running(tmp_path):
     assert returncode == 130
     states = [t.state for t in study.get_trials()]
     assert TrialState.RUNNING not in states and states == [TrialState.FAIL]
+
+
+class CtrlCTurnedIntoAnErrorEnv(NaNRewardEnv):
+    """An env whose construction meets a Ctrl-C inside code that turns it into another error, as Optuna's journal lock
+    does when Ctrl-C lands while it waits (it releases a lock it never took: "did not possess lock")."""
+
+    def __init__(self) -> None:
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except BaseException:
+            raise RuntimeError("Error: did not possess lock") from None
+
+
+@pytest.fixture
+def interactive_sigint():
+    """Python's own SIGINT handler for this test (a test run started in the background has SIGINT ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_a_ctrl_c_that_library_code_turned_into_another_error_stops_the_sweep(tmp_path, interactive_sigint):
+    """Not one failed trial and on to the next: the sweep stops as on Ctrl-C, leaving no trial RUNNING."""
+    gym.register("CtrlCTurnedIntoAnErrorTestEnv-v0", entry_point=CtrlCTurnedIntoAnErrorEnv)
+    try:
+        settings = SweepSettings("qlearning", "CtrlCTurnedIntoAnErrorTestEnv-v0", n_trials=3, n_timesteps=500,
+                                 output_dir=str(tmp_path))  # fmt: skip
+        with pytest.raises(KeyboardInterrupt) as raised:
+            run_sweep(settings, log=quiet)
+    finally:
+        gym.registry.pop("CtrlCTurnedIntoAnErrorTestEnv-v0")
+    assert isinstance(raised.value.__cause__, RuntimeError)
+    study = optuna.load_study(study_name=settings.name, storage=journal(tmp_path / "study.log"))
+    assert [t.state for t in study.get_trials()] == [TrialState.FAIL]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the sweep's counting handler is gone
+
+
+def test_deferred_interrupts_inside_counted_ones_are_counted_and_handlers_restored(interactive_sigint):
+    from sb3_ertsq.core.interrupts import CountedInterrupts, DeferredInterrupt, interrupts_received
+
+    before = interrupts_received()
+    with CountedInterrupts() as counted:
+        assert not counted.received
+        with DeferredInterrupt() as deferred:
+            signal.raise_signal(signal.SIGINT)  # recorded, not raised
+            assert deferred.pending[0]
+        assert counted.received and interrupts_received() == before + 1
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert interrupts_received() == before + 2
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_journal_lock_released_by_force_meanwhile_releases_without_error(tmp_path):
+    """A worker stopped holding the journal lock past Optuna's grace period has it released by another; when it
+    resumes, its own release (its write was made) is no error: Optuna's lock raised "did not possess lock" there."""
+    from sb3_ertsq.experiment.sweep.journal import journal_lock_class
+
+    path = tmp_path / "study.log"
+    stopped, other = journal_lock_class()(str(path)), journal_lock_class()(str(path))
+    stopped.acquire()
+    other.release()  # what Optuna's acquire() does once the lock file is older than its grace period
+    assert other.acquire()  # the other worker takes the lock and writes
+    other.release()
+    stopped.release()  # the stopped worker resumes
+    assert not Path(str(path) + ".lock").exists()
 
 
 # ---------------------------------------------------------------------------------------------- torn journals
@@ -617,7 +681,6 @@ def test_four_worker_processes_share_one_postgresql_study(tmp_path):
 def test_a_killed_workers_postgresql_trial_is_retried_by_optunas_heartbeat(tmp_path):
     """SIGKILL mid-trial: Optuna's heartbeat (1 s, grace 2 s) lets the next worker fail the stale trial, and the retry
     callback runs it again with the same parameters (and so, through its user attributes, the same seed)."""
-    import signal
     import time
 
     name = f"pg-{uuid.uuid4().hex[:8]}"

@@ -6,10 +6,14 @@ later reader fails on it with a ``JSONDecodeError``, and the study can no longer
 finds such a line and names it; :func:`repair_journal` (``sb3-ertsq sweep --repair-storage``) rewrites the file with
 every complete record, the torn fragments left out, after copying the original aside. Repair with the study's
 workers stopped: a running worker keeps byte offsets into the file it read.
+
+:func:`journal_backend` is Optuna's file backend with :class:`JournalLock`, Optuna's lock without its one false
+error (see there).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -17,6 +21,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from sb3_ertsq.experiment.registry import ExperimentError
 
@@ -126,15 +131,48 @@ def check_journal(path: Path) -> None:
         )
 
 
+def journal_lock_class() -> type:
+    """:class:`JournalLock` (built on first use: Optuna is imported only when a sweep runs)."""
+    global _JOURNAL_LOCK
+    if _JOURNAL_LOCK is None:
+        from optuna.storages.journal import JournalFileSymlinkLock
+
+        class JournalLock(JournalFileSymlinkLock):
+            """Optuna's default journal lock, whose ``release()`` does not fail when the lock is already gone.
+
+            Optuna's ``release()`` raises ``RuntimeError("did not possess lock")`` when the lock file is not there,
+            which happens in two cases that are not errors: another worker released it by force (Optuna's 30 s
+            grace period) while this one was stopped or suspended holding it, after its write was made; and a
+            Ctrl-C that lands in ``acquire()`` before the lock was taken, where Optuna releases on the way out,
+            so that the ``RuntimeError`` replaced the ``KeyboardInterrupt`` and a sweep took the Ctrl-C for one
+            failed trial.
+            """
+
+            def release(self) -> None:
+                with contextlib.suppress(RuntimeError):
+                    super().release()
+
+        _JOURNAL_LOCK = JournalLock
+    return _JOURNAL_LOCK
+
+
+_JOURNAL_LOCK: type | None = None
+
+
+def journal_backend(path: Path) -> Any:
+    """Optuna's ``JournalFileBackend`` on ``path``, locked by :class:`JournalLock`."""
+    from optuna.storages.journal import JournalFileBackend
+
+    return JournalFileBackend(str(path), lock_obj=journal_lock_class()(str(path)))
+
+
 def repair_journal(path: Path) -> RepairReport:
     """Rewrite the journal at ``path`` with its complete records only (torn fragments left out), under Optuna's own
     lock (no worker writes meanwhile), after copying the original to ``<path>.torn-<unix time>``; the result is
     opened with Optuna before it replaces the original, so a repair never leaves a journal Optuna cannot read."""
-    from optuna.storages.journal import JournalFileSymlinkLock
-
     if not path.is_file():
         raise ExperimentError(f"--repair-storage: no journal file at {path}")
-    lock = JournalFileSymlinkLock(str(path))
+    lock = journal_lock_class()(str(path))
     lock.acquire()
     try:
         records, torn = torn_lines(path)
@@ -162,11 +200,10 @@ def repair_journal(path: Path) -> RepairReport:
 
 def _open_with_optuna(path: Path) -> None:
     import optuna
-    from optuna.storages.journal import JournalFileBackend
 
-    storage = optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+    storage = optuna.storages.JournalStorage(journal_backend(path))
     for study in storage.get_all_studies():
         storage.get_all_trials(study._study_id, deepcopy=False)
 
 
-__all__ = ["RepairReport", "TornLine", "check_journal", "repair_journal", "torn_lines"]
+__all__ = ["RepairReport", "TornLine", "check_journal", "journal_backend", "repair_journal", "torn_lines"]

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_ertsq.experiment.registry import ExperimentError
-from sb3_ertsq.experiment.sweep.journal import check_journal
+from sb3_ertsq.experiment.sweep.journal import check_journal, journal_backend
 from sb3_ertsq.experiment.sweep.settings import SweepSettings
 
 
@@ -31,13 +31,12 @@ def resolve_storage(storage: str | None, output_dir: Path, n_jobs: int, workers_
     workers fail with "database is locked" (use the journal file or PostgreSQL).
     """
     import optuna
-    from optuna.storages.journal import JournalFileBackend
 
     if storage is None or storage.endswith(".log"):
         path = journal_path(storage, output_dir)
         path.parent.mkdir(parents=True, exist_ok=True)
         check_journal(path)
-        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+        return optuna.storages.JournalStorage(journal_backend(path))
     if "://" not in storage:
         raise ExperimentError(f"--storage must be a path ending in .log or an Optuna URL (postgresql://...), got {storage!r}")
     if storage.startswith("sqlite") and max(n_jobs, workers_hint) > 1:

@@ -31,6 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from sb3_ertsq.core.interrupts import CountedInterrupts, interrupts_received
 from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 from sb3_ertsq.experiment.sweep.journal import check_journal
 from sb3_ertsq.experiment.sweep.results import write_results
@@ -160,19 +161,25 @@ class Objective:
     def __call__(self, trial: Any) -> float:
         settings, heartbeat = self.settings, self.heartbeat
         self.started += 1
-        # a retried trial keeps the seed of the trial it repeats, so it can finish what that one would have
-        seed = trial.user_attrs.get("seed")
-        if seed is None:
-            seed = trial_seed(settings.seed, trial.number)
-            trial.set_user_attr("seed", seed)
-        if heartbeat is not None:
-            heartbeat.add(trial)
-        params = sample_params(trial, settings.algo, settings.search)
+        interrupts = interrupts_received()
         try:
+            if heartbeat is not None:
+                heartbeat.add(trial)
+            # a retried trial keeps the seed of the trial it repeats, so it can finish what that one would have
+            seed = trial.user_attrs.get("seed")
+            if seed is None:
+                seed = trial_seed(settings.seed, trial.number)
+                trial.set_user_attr("seed", seed)
+            params = sample_params(trial, settings.algo, settings.search)
             value = trial_value(settings, params, seed, trial)
             if trial_taken(trial):  # taken over after its last report
                 raise TrialTakenError(f"trial {trial.number} was taken over by another worker")
         except Exception as error:
+            if interrupts_received() != interrupts:
+                # a Ctrl-C that library code turned into another error (core/interrupts.py): the sweep stops
+                raise KeyboardInterrupt from error
+            # (the storage's own errors included: a worker resumed past the grace period finds its journal lock
+            # released by another, "did not possess lock")
             if isinstance(error, TrialTakenError) or trial_taken(trial):
                 import optuna
 
@@ -338,7 +345,13 @@ def _run_sweep(settings: SweepSettings, storage: Any, output: Path, pruner: Any,
         callbacks.append(lambda study, trial: reap_dead_trials(study, settings.grace, log))
     heartbeat = Heartbeat(study, settings.heartbeat_interval) if journal else None
     try:
-        optimize(study, objective(settings, heartbeat), settings.n_trials, settings.n_jobs, callbacks)
+        with CountedInterrupts() as interrupts:
+            try:
+                optimize(study, objective(settings, heartbeat), settings.n_trials, settings.n_jobs, callbacks)
+            except Exception as error:
+                if interrupts.received:  # a Ctrl-C turned into another error between trials (core/interrupts.py)
+                    raise KeyboardInterrupt from error
+                raise
     finally:
         if heartbeat is not None:
             heartbeat.stop()
