@@ -243,6 +243,13 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
         "-p", "--params", nargs="*", metavar="KEY=VALUE", default=[], help="settings every trial gets (e.g. bins=20)"
     )
     parser.add_argument(
+        "--env-kwargs",
+        nargs="*",
+        metavar="KEY=VALUE",
+        default=[],
+        help="keyword arguments of gym.make (e.g. max_episode_steps=100 for an env without a time limit)",
+    )
+    parser.add_argument(
         "--search",
         nargs="*",
         metavar="KEY=[CHOICES]",
@@ -298,6 +305,7 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
             seed=namespace.seed,
             output_dir=namespace.output_dir,
             fixed=parse_overrides(namespace.params),
+            env_kwargs=parse_overrides(namespace.env_kwargs, "--env-kwargs") or None,
             search=parse_overrides(namespace.search),
             heartbeat_interval=namespace.heartbeat_interval,
             grace_period=namespace.grace_period,

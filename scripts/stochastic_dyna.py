@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from sb3_ertsq import DynaQ, QLearning  # noqa: E402
+from sb3_ertsq.experiment.protocol import paired_interval  # noqa: E402
 from sb3_ertsq.experiment.provenance import cpu_name, git_commit  # noqa: E402
 from sb3_ertsq.experiment.report import update_section  # noqa: E402
 
@@ -55,12 +56,6 @@ def success_rate(q_table: np.ndarray, episodes: int, seed: int) -> float:
         wins += float(reward) > 0
     env.close()
     return wins / episodes
-
-
-def paired_interval(differences: np.ndarray, rng: np.random.Generator, resamples: int = 10_000) -> tuple[float, float]:
-    """The 95% percentile bootstrap interval of the mean of paired differences."""
-    means = rng.choice(differences, size=(resamples, differences.size), replace=True).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def run(n_seeds: int, steps: int, eval_episodes: int, beta: float) -> tuple[dict[str, np.ndarray], float]:

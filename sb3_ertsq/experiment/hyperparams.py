@@ -104,15 +104,16 @@ def expanded_size(value: Any) -> int:
     return size(value)
 
 
-def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """``["key=value", ...]`` as a dict, each value read as YAML (numbers, lists, booleans, null, strings)."""
+def parse_overrides(items: Sequence[str], flag: str = "-p") -> dict[str, Any]:
+    """``["key=value", ...]`` (the values of ``flag``) as a dict, each value read as YAML (numbers, lists, booleans,
+    null, strings)."""
     overrides: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise ExperimentError(f"-p expects key=value, got {shown(item)}")
-        overrides[key] = read_yaml(text, f"-p {shown(key)}") if text.strip() else None
+            raise ExperimentError(f"{flag} expects key=value, got {shown(item)}")
+        overrides[key] = read_yaml(text, f"{flag} {shown(key)}") if text.strip() else None
     return overrides
 
 

@@ -117,6 +117,12 @@ def run_round_job(job: RoundJob) -> RoundResult:
     return run_round(*job)
 
 
+def paired_interval(differences: np.ndarray, rng: np.random.Generator, resamples: int = 10_000) -> tuple[float, float]:
+    """The 95% percentile bootstrap interval of the mean of paired differences (one per seed the methods share)."""
+    means = rng.choice(differences, size=(resamples, differences.size), replace=True).mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
 def parallel_map(
     function: Callable[[_T], _R], jobs: Sequence[_T], workers: int, on_result: Callable[[int, _R], None] | None = None
 ) -> list[_R]:

@@ -40,6 +40,8 @@ def write_results(study: Any, settings: SweepSettings) -> None:
     best = study.best_trial
     # rl-zoo3's layout: the policy first (python -m sb3_ertsq.zoo reads the file as it is)
     entry = {"policy": "TabularPolicy", **(settings.fixed or {}), **best.params, "n_timesteps": settings.n_timesteps}
+    if settings.env_kwargs:
+        entry["env_kwargs"] = settings.env_kwargs  # sb3-ertsq train and rl-zoo3 make the env with them
     metric = "minus the mean episode length" if settings.paper_metric else "the mean greedy return"
     header = (
         f"# Best of study {settings.name}: trial {best.number}, value {best.value:.6g}, seed {best.user_attrs.get('seed')}\n"

@@ -35,6 +35,7 @@ class SweepSettings:
     output_dir: str = "sweeps"
     fixed: dict[str, Any] | None = None  # constructor arguments every trial gets (e.g. bins, bounds)
     search: dict[str, list[Any]] | None = None  # more categorical parameters to search (e.g. bins: [6, 10, 20])
+    env_kwargs: dict[str, Any] | None = None  # keyword arguments of gym.make (e.g. max_episode_steps, is_slippery)
     heartbeat_interval: float = 10.0  # seconds between a running trial's signs of life
     grace_period: float | None = None  # a RUNNING trial silent this long is dead (default: 3 heartbeats)
     continue_study: bool = False  # go on with a study whose trials were run with other study settings (--continue)
@@ -52,6 +53,8 @@ class SweepSettings:
             raise ExperimentError(f"pruner must be one of {', '.join(PRUNERS)}, got {self.pruner!r}")
         if not (self.heartbeat_interval > 0):
             raise ExperimentError(f"heartbeat_interval must be > 0 seconds, got {self.heartbeat_interval!r}")
+        if self.env_kwargs is not None and not isinstance(self.env_kwargs, dict):
+            raise ExperimentError(f"env_kwargs must be a mapping of gym.make keyword arguments, got {self.env_kwargs!r}")
         self._check_search()
 
     def _check_search(self) -> None:
@@ -71,6 +74,12 @@ class SweepSettings:
                     f"categorical choices), got {choices!r}"
                 )
 
+    def make_env(self) -> Any:
+        """``gym.make(env, **env_kwargs)``."""
+        import gymnasium as gym
+
+        return gym.make(self.env, **(self.env_kwargs or {}))
+
     def study_settings(self) -> dict[str, Any]:
         """What a trial's value measures, as the study records it (JSON): the algorithm, the env, the budget and
         evaluation, the seed, the fixed parameters and the search space. Two runs of one study must agree on all of
@@ -85,6 +94,8 @@ class SweepSettings:
             "params": self.fixed or {},
             "search": {"sampled": sampled_names(self.algo), **(self.search or {})},
         }
+        if self.env_kwargs:  # (only when given: a study of an earlier version, without it, resumes as it was)
+            settings["env_kwargs"] = self.env_kwargs
         return json.loads(json.dumps(settings))  # as the storage gives it back (tuples as lists)
 
     @property

@@ -25,7 +25,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -122,19 +121,20 @@ def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, tria
     """Learn with ``params`` from ``seed`` and score the run as the sweep does (reporting to ``trial`` if given)."""
     import optuna
 
-    model = ALGORITHMS[settings.algo](settings.env, seed=seed, **{**(settings.fixed or {}), **params})
+    env = settings.make_env() if settings.env_kwargs else settings.env
+    model = ALGORITHMS[settings.algo](env, seed=seed, **{**(settings.fixed or {}), **params})
     lengths = _Lengths()
 
     def score() -> float:
         if settings.paper_metric:
             # minus the area under the learning curve per episode; a run that ended no episode scores its budget
             return -float(np.mean(lengths.lengths)) if lengths.lengths else -float(settings.n_timesteps)
-        env = Monitor(gym.make(settings.env))
-        env.reset(seed=seed + 1_000_000)
+        eval_env = Monitor(settings.make_env())
+        eval_env.reset(seed=seed + 1_000_000)
         returns, _ = evaluate_policy(
-            model, env, n_eval_episodes=settings.n_eval_episodes, deterministic=True, return_episode_rewards=True
+            model, eval_env, n_eval_episodes=settings.n_eval_episodes, deterministic=True, return_episode_rewards=True
         )
-        env.close()
+        eval_env.close()
         return float(np.mean(returns))
 
     callbacks: list[BaseCallback] = [lengths]
