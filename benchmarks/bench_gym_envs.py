@@ -104,9 +104,15 @@ def learn_steps(
     return elapsed
 
 
+# A case that is not one of this package's learners (another library's, in another process): per env id, its
+# (key, label, share of the env's steps, run(steps) -> (wall, CPU seconds))
+ExtraCases = Callable[[str], list[tuple[str, str, float, Callable[[int], tuple[float, float]]]]]
+
+
 def cases(
-    scale: float, workdir: Path, envs: list[Any] = ENVS, learners: list[Any] = LEARNERS, bins: int | None = BINS
-) -> list[tuple[str, str, str, int, Callable[[int], tuple[float, float]]]]:
+    scale: float, workdir: Path, envs: list[Any] = ENVS, learners: list[Any] = LEARNERS, bins: int | None = BINS,
+    extra: ExtraCases | None = None,
+) -> list[tuple[str, str, str, int, Callable[[int], tuple[float, float]]]]:  # fmt: skip
     """(env id, key, label, steps, run(steps)) of every case."""
     out: list[tuple[str, str, str, int, Callable[[int], tuple[float, float]]]] = []
     for env_id, bounds, steps in envs:
@@ -115,15 +121,18 @@ def cases(
         for key, label, algo, fast, share in learners:
             run = functools.partial(learn_steps, algo, env_id, bounds, fast, workdir=workdir, bins=bins)
             out.append((env_id, key, label, max(500, int(n * share)), run))
+        for key, label, share, run in extra(env_id) if extra is not None else []:
+            out.append((env_id, key, label, max(500, int(n * share)), run))
     return out
 
 
 def measure(
-    rounds: int, scale: float, envs: list[Any] = ENVS, learners: list[Any] = LEARNERS, bins: int | None = BINS
-) -> tuple[dict[tuple[str, str], list[tuple[float, float]]], list[Any]]:
+    rounds: int, scale: float, envs: list[Any] = ENVS, learners: list[Any] = LEARNERS, bins: int | None = BINS,
+    extra: ExtraCases | None = None,
+) -> tuple[dict[tuple[str, str], list[tuple[float, float]]], list[Any]]:  # fmt: skip
     """Steps/s (wall, CPU) of every case in every round; the cases round-robin, the order rotated each round."""
     with tempfile.TemporaryDirectory() as tmp:
-        all_cases = cases(scale, Path(tmp), envs, learners, bins)
+        all_cases = cases(scale, Path(tmp), envs, learners, bins, extra)
         # untimed warm-up: numba compiles or loads every kernel, gymnasium builds its envs once
         for _, _, _, _, run in all_cases:
             run(500)
@@ -233,7 +242,7 @@ def report_path(args: argparse.Namespace) -> Path | None:
 
 def run_benchmark(
     argv: list[str] | None, write_report: Callable[..., str], section: str, envs: list[Any] = ENVS,
-    learners: list[Any] = LEARNERS, bins: int | None = BINS,
+    learners: list[Any] = LEARNERS, bins: int | None = BINS, extra: ExtraCases | None = None,
 ) -> int:  # fmt: skip
     """Measure ``envs`` x ``learners`` as the command line says and write ``write_report``'s text to its section of
     docs/benchmarks.md (or where --output says)."""
@@ -241,7 +250,7 @@ def run_benchmark(
     rounds = 1 if args.quick else args.rounds
     if rounds < 1:
         raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
-    rates, all_cases = measure(rounds, 0.01 if args.quick else 1.0, envs, learners, bins)
+    rates, all_cases = measure(rounds, 0.01 if args.quick else 1.0, envs, learners, bins, extra)
     text = write_report(rates, all_cases, rounds, args.quick)
     target = report_path(args)
     if target is None:

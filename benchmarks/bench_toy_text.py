@@ -7,16 +7,22 @@ with ``CallbackList([CheckpointCallback, a counting callback])`` on every step. 
 are those of ``benchmarks/bench_gym_envs.py``. Results go to the ``toy-text`` section of docs/benchmarks.md
 (``--quick``: a smoke run, written only with ``--output``).
 
-MushroomRL's QLearning, the tabular anchor, is not measured: mushroom-rl 1.10.2 pins torch 2.5.1, numpy 1.24.4 and
-matplotlib 3.10.1, so it does not install beside this package.
+MushroomRL's QLearning, the tabular anchor, runs beside them in the same rounds with ``--mushroom-python PATH``: an
+interpreter that has mushroom-rl, serving ``benchmarks/mushroom_qlearning.py`` (mushroom-rl 1.10.2 pins torch 2.5.1,
+numpy 1.24.4 and matplotlib 3.10.1, so it does not install beside this package; :data:`MUSHROOM_SETUP` installs it
+without its pins in a venv of its own).
 
-    python benchmarks/bench_toy_text.py [--rounds 7] [--quick] [--output FILE | -]
+    python benchmarks/bench_toy_text.py [--rounds 7] [--quick] [--output FILE | -] [--mushroom-python PATH]
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import statistics
+import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +48,44 @@ LEARNERS: list[tuple[str, str, type, bool, float]] = [
 ]
 
 
+MUSHROOM = "mushroom"
+MUSHROOM_LABEL = "MushroomRL `QLearning` (`Core.learn`)"
+# a venv for the comparison: mushroom-rl without its exact pins, and what it imports
+MUSHROOM_SETUP = (
+    "python -m venv .mushroom && .mushroom/bin/pip install --no-deps mushroom-rl==1.10.2 && .mushroom/bin/pip install "
+    "numpy scipy tqdm gymnasium==1.4.0 opencv-python-headless scikit-learn matplotlib pygame torch==2.13.0"
+)
+
+
+class MushroomServer:
+    """``benchmarks/mushroom_qlearning.py`` in the interpreter ``python``, kept running across rounds: each case is one
+    request (a fresh agent, ``steps`` steps timed there)."""
+
+    def __init__(self, python: str) -> None:
+        self.process = subprocess.Popen(
+            [python, str(ROOT / "benchmarks" / "mushroom_qlearning.py")], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            text=True, cwd=ROOT / "benchmarks",
+        )  # fmt: skip
+
+    def run(self, env_id: str, steps: int) -> tuple[float, float]:
+        assert self.process.stdin is not None and self.process.stdout is not None
+        self.process.stdin.write(f"{env_id} {steps}\n")
+        self.process.stdin.flush()
+        line = self.process.stdout.readline()
+        if not line:
+            raise RuntimeError(f"benchmarks/mushroom_qlearning.py ended without a reply (exit {self.process.wait()})")
+        reply = json.loads(line)
+        return float(reply["wall"]), float(reply["cpu"])
+
+    def cases(self, env_id: str) -> list[tuple[str, str, float, Callable[[int], tuple[float, float]]]]:
+        return [(MUSHROOM, MUSHROOM_LABEL, 0.2, lambda steps: self.run(env_id, steps))]
+
+    def close(self) -> None:
+        if self.process.stdin is not None:
+            self.process.stdin.close()
+        self.process.wait(timeout=60)
+
+
 def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: list[Any], rounds: int, quick: bool) -> str:
     command = f"python benchmarks/bench_toy_text.py{' --quick' if quick else f' --rounds {rounds}'}"
     rows, ratio_rows = [], []
@@ -57,6 +101,26 @@ def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: l
                 f"| {label} / raw `env.step` | `{env_id}` | {statistics.median(per_round):.2f} "
                 f"| {min(per_round):.2f} – {max(per_round):.2f} |"
             )
+    mushroom = any(key == MUSHROOM for _, key, _, _, _ in all_cases)
+    command += " --mushroom-python .mushroom/bin/python" if mushroom else ""
+    if mushroom:
+        for env_id in dict.fromkeys(case[0] for case in all_cases):
+            per_round = [a[0] / b[0] for a, b in zip(rates[(env_id, "qlearning")], rates[(env_id, MUSHROOM)], strict=True)]
+            ratio_rows.append(
+                f"| `QLearning.learn()` / {MUSHROOM_LABEL} | `{env_id}` | {statistics.median(per_round):.1f} "
+                f"| {min(per_round):.1f} – {max(per_round):.1f} |"
+            )
+    how_mushroom = (
+        "MushroomRL's `QLearning` (mushroom-rl 1.10.2; β 0.5, ε-greedy 0.1, γ 0.99, as this package's defaults) runs "
+        "in its own interpreter (`benchmarks/mushroom_qlearning.py`, kept running across the rounds: each case a fresh "
+        "agent on `gym.make(id)` behind MushroomRL's `Environment`, the time limit as its horizon, timed around "
+        "`Core.learn(n_steps=n, n_steps_per_fit=1)` there), at a fifth of the steps of the other cases. It does not "
+        "install beside this package (mushroom-rl 1.10.2 pins torch 2.5.1, numpy 1.24.4, matplotlib 3.10.1); the venv "
+        f"of this run was made by `{MUSHROOM_SETUP}`."
+        if mushroom
+        else "MushroomRL's QLearning was not measured in this run (`--mushroom-python` names an interpreter that has "
+        f"it; mushroom-rl 1.10.2 does not install beside this package: `{MUSHROOM_SETUP}`)."
+    )
     return "\n".join(
         [
             *report_head("Toy-text envs through learn()", "bench_toy_text.py", command, quick),
@@ -80,14 +144,22 @@ def report(rates: dict[tuple[str, str], list[tuple[float, float]]], all_cases: l
             "precomputed random actions, resetting at episode ends. Each `learn()` case builds a fresh model (seed "
             f"{SEED}, the algorithm's defaults; a discrete space has one table row per value, so no bins) on the fast "
             "path (`GymVecEnv`: the env's `step`, then its values written into one float64 point and one compiled call) "
-            "and times only `learn(n)`. MushroomRL's QLearning is not measured: mushroom-rl 1.10.2 pins torch 2.5.1, "
-            "numpy 1.24.4 and matplotlib 3.10.1 and does not install beside this package.",
+            "and times only `learn(n)`. " + how_mushroom,
         ]
     )
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_benchmark(argv, report, "toy-text", ENVS, LEARNERS, bins=None)
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--mushroom-python", default=None)
+    known, rest = parser.parse_known_args(argv)
+    if known.mushroom_python is None:
+        return run_benchmark(rest, report, "toy-text", ENVS, LEARNERS, bins=None)
+    server = MushroomServer(known.mushroom_python)
+    try:
+        return run_benchmark(rest, report, "toy-text", ENVS, LEARNERS, bins=None, extra=server.cases)
+    finally:
+        server.close()
 
 
 if __name__ == "__main__":

@@ -50,14 +50,16 @@ PAGE = ROOT / "docs" / "toy-text.md"
 FIGURE = ROOT / "docs" / "img" / "toy_text_curves.png"
 TITLE = "Toy text: FrozenLake, Taxi, CliffWalking, Blackjack"
 ALGOS = ("qlearning", "erqlearning", "dynaq")
-# the budget of a trial and of an evaluated run, the greedy episodes that score a trial, gym.make's arguments;
-# CliffWalking has no time limit, so a greedy policy that walks in circles would never end its episode: 100 steps
+# the budget of a trial and of an evaluated run, the greedy episodes that score a trial (enough that the standard
+# error is small beside the differences between settings: FrozenLake's success rate, Blackjack's +-1 returns), and
+# gym.make's arguments: CliffWalking has no time limit, so a greedy policy that walks in circles would never end
+# its episode (100 steps)
 ENVS: dict[str, dict[str, Any]] = {
-    "FrozenLake-v1": {"budget": 100_000, "eval_episodes": 200, "env_kwargs": {}},
-    "FrozenLake8x8-v1": {"budget": 300_000, "eval_episodes": 100, "env_kwargs": {}},
+    "FrozenLake-v1": {"budget": 100_000, "eval_episodes": 1_000, "env_kwargs": {}},
+    "FrozenLake8x8-v1": {"budget": 300_000, "eval_episodes": 500, "env_kwargs": {}},
     "Taxi-v4": {"budget": 100_000, "eval_episodes": 20, "env_kwargs": {}},
     "CliffWalking-v1": {"budget": 50_000, "eval_episodes": 5, "env_kwargs": {"max_episode_steps": 100}},
-    "Blackjack-v1": {"budget": 200_000, "eval_episodes": 1_000, "env_kwargs": {}},
+    "Blackjack-v1": {"budget": 200_000, "eval_episodes": 10_000, "env_kwargs": {}},
 }
 SEARCH = {"dynaq": {"transition_model": ["last", "sample"]}}
 FIRST_SEED = 2000  # the held-out seeds: no trial of the studies (seeds 0 and on) used them

@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 from optuna.trial import TrialState
 
 from sb3_ertsq.cli import main
-from sb3_ertsq.experiment.hyperparams import load_hyperparams
+from sb3_ertsq.experiment.hyperparams import load_hyperparams, parse_overrides
 from sb3_ertsq.experiment.registry import ExperimentError
 from sb3_ertsq.experiment.sweep import (
     SAMPLE_PARAMS,
@@ -35,6 +35,7 @@ from sb3_ertsq.experiment.sweep import (
     sampled_names,
     trial_value,
 )
+from sb3_ertsq.experiment.sweep.study import STUDY_SETTINGS_ATTR
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -170,6 +171,27 @@ def test_other_envs_are_scored_by_the_greedy_return(tmp_path):
     assert len(trial.intermediate_values) == 2
     entry = yaml.safe_load((tmp_path / "qlearning.yml").read_text())["CartPole-v1"]
     assert entry["bins"] == 6 and entry["bounds"][0][1] == -3.0
+
+
+def test_env_kwargs_make_every_env_of_the_sweep_and_land_in_the_entry_that_train_reads(tmp_path):
+    """CliffWalking has no time limit, so a greedy policy that circles would never end its evaluation episode:
+    ``--env-kwargs max_episode_steps=30`` bounds every env the trials make, and the best entry carries it, so that
+    ``sb3-ertsq train --hyperparams`` makes the same env."""
+    args = ["sweep", "--algo", "qlearning", "--env", "CliffWalking-v1", "--n-trials", "2", "--n-timesteps", "300"]
+    args += ["--n-evaluations", "1", "--output-dir", str(tmp_path), "--env-kwargs", "max_episode_steps=30"]
+    assert main(args) == 0
+    study = optuna.load_study(study_name="qlearning_CliffWalking-v1", storage=journal(tmp_path / "study.log"))
+    assert all(t.state == TrialState.COMPLETE for t in study.get_trials())
+    assert all(-30 * 100 <= t.value <= -13 for t in study.get_trials())  # an episode of at most 30 steps
+    assert study.user_attrs[STUDY_SETTINGS_ATTR]["env_kwargs"] == {"max_episode_steps": 30}
+    entry = yaml.safe_load((tmp_path / "qlearning.yml").read_text())["CliffWalking-v1"]
+    assert entry["env_kwargs"] == {"max_episode_steps": 30}
+    save = tmp_path / "trained"
+    assert main(["train", "--algo", "qlearning", "--env", "CliffWalking-v1", "--hyperparams", str(tmp_path / "qlearning.yml"),
+                 "--total-timesteps", "200", "--save-path", str(save), "--eval-freq", "0"]) == 0  # fmt: skip
+    assert yaml.safe_load(save.with_suffix(".config.yml").read_text())["env_kwargs"] == {"max_episode_steps": 30}
+    with pytest.raises(ExperimentError, match="--env-kwargs expects key=value"):
+        SweepSettings("qlearning", "CliffWalking-v1", env_kwargs=parse_overrides(["max_episode_steps"], "--env-kwargs"))
 
 
 def test_search_adds_a_categorical_parameter_that_lands_in_the_best_entry(tmp_path):

@@ -256,7 +256,7 @@ STUDY_SETTINGS_ATTR = "sb3_ertsq_study_settings"
 # the command-line flag of each study setting, for messages
 SETTING_FLAGS = {
     **{name: "--" + name.replace("_", "-") for name in ("algo", "env", "n_timesteps", "n_evaluations", "n_eval_episodes")},
-    **{"seed": "--seed", "params": "-p", "search": "--search (and the algorithm's own sampler)"},
+    **{"seed": "--seed", "params": "-p", "search": "--search (and the algorithm's own sampler)", "env_kwargs": "--env-kwargs"},
 }
 
 
