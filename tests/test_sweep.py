@@ -194,6 +194,21 @@ def test_env_kwargs_make_every_env_of_the_sweep_and_land_in_the_entry_that_train
         SweepSettings("qlearning", "CliffWalking-v1", env_kwargs=parse_overrides(["max_episode_steps"], "--env-kwargs"))
 
 
+def test_an_env_without_a_time_limit_has_its_evaluation_episodes_cut_instead_of_hanging_the_sweep(tmp_path):
+    """CliffWalking-v1 with no --env-kwargs: a barely trained greedy policy walks into a wall for ever; the trial's
+    evaluation episode is cut at EVALUATION_STEP_LIMIT steps (-1 each) and the sweep ends."""
+    from sb3_ertsq.experiment.sweep.study import EVALUATION_STEP_LIMIT
+
+    args = ["--algo", "qlearning", "--env", "CliffWalking-v1", "--n-trials", "1", "--n-timesteps", "20"]
+    args += ["--n-evaluations", "1", "--n-eval-episodes", "1", "--output-dir", str(tmp_path)]
+    done = subprocess.run([sys.executable, "-m", "sb3_ertsq.cli", "sweep", *args], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    study = optuna.load_study(study_name="qlearning_CliffWalking-v1", storage=journal(tmp_path / "study.log"))
+    [trial] = study.get_trials()
+    assert trial.state == TrialState.COMPLETE and trial.value <= -EVALUATION_STEP_LIMIT  # -1 (or -100) per step: cut
+
+
 def test_search_adds_a_categorical_parameter_that_lands_in_the_best_entry(tmp_path):
     """``--search bins=[4, 6]``: every trial draws bins from the choices, and the best entry holds the drawn value."""
     args = ["sweep", "--algo", "qlearning", "--env", "CartPole-v1", "--n-timesteps", "1000", "--n-evaluations", "1"]

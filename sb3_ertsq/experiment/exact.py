@@ -9,7 +9,7 @@ as an evaluation of infinitely many episodes would measure it.
 The optimum is the best *stationary* policy (what a table's greedy policy can be), taken from value iteration with
 no discount (the expected return, the success probability on FrozenLake), ties broken toward the action that is
 best within the time limit, and evaluated within the time limit: FrozenLake 4x4 reaches the goal 0.74 of the time
-in its 100 steps. :attr:`Optimum.bound` is the best *time-dependent* policy within the limit (an upper bound that a
+in its 100 steps. ``Optimum.bound`` is the best *time-dependent* policy within the limit (an upper bound that a
 policy of the state alone cannot always reach). Used by ``scripts/toy_text.py`` (docs/toy-text.md).
 """
 

@@ -62,3 +62,75 @@ CartPole-v1:
   bins: 10
   n_timesteps: 50000
 # end: tuned CartPole-v1
+
+# begin: tuned Blackjack-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 200,000 steps each; best: trial 11 (seed 11),
+# mean greedy return -0.0463 over 10000 episodes. Evaluated on other seeds in docs/toy-text.md.
+Blackjack-v1:
+  policy: TabularPolicy
+  learning_rate: 0.08919347540733032
+  gamma: 0.8
+  exploration_rate: 0.14918274827936978
+  planning_steps: 2
+  transition_model: sample
+  n_timesteps: 200000
+# end: tuned Blackjack-v1
+
+# begin: tuned FrozenLake8x8-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 300,000 steps each; best: trial 19 (seed 19),
+# mean greedy return 0.864 over 500 episodes. Evaluated on other seeds in docs/toy-text.md.
+FrozenLake8x8-v1:
+  policy: TabularPolicy
+  learning_rate: 0.0528513063615782
+  gamma: 0.995
+  exploration_rate: 0.04757502822265953
+  planning_steps: 5
+  transition_model: sample
+  n_timesteps: 300000
+# end: tuned FrozenLake8x8-v1
+
+# begin: tuned FrozenLake-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 2 (seed 2),
+# mean greedy return 0.68 over 1000 episodes. Evaluated on other seeds in docs/toy-text.md.
+FrozenLake-v1:
+  policy: TabularPolicy
+  learning_rate: 0.11867346710725467
+  gamma: 0.9
+  exploration_rate: 0.04211555360168227
+  planning_steps: 15
+  transition_model: last
+  n_timesteps: 100000
+# end: tuned FrozenLake-v1
+
+# begin: tuned Taxi-v4
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 19 (seed 19),
+# mean greedy return 9.85 over 20 episodes. Evaluated on other seeds in docs/toy-text.md.
+Taxi-v4:
+  policy: TabularPolicy
+  learning_rate: 0.3254325199387125
+  gamma: 0.85
+  exploration_rate: 0.2140567163019805
+  planning_steps: 2
+  transition_model: last
+  n_timesteps: 100000
+# end: tuned Taxi-v4
+
+# begin: tuned CliffWalking-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 50,000 steps each; best: trial 0 (seed 0),
+# mean greedy return -13 over 5 episodes. Evaluated on other seeds in docs/toy-text.md.
+CliffWalking-v1:
+  policy: TabularPolicy
+  learning_rate: 0.17592396166258592
+  gamma: 0.9
+  exploration_rate: 0.09435740455933013
+  planning_steps: 5
+  transition_model: last
+  n_timesteps: 50000
+  env_kwargs:
+    max_episode_steps: 100
+# end: tuned CliffWalking-v1

@@ -72,3 +72,80 @@ CartPole-v1:
   bins: 8
   n_timesteps: 50000
 # end: tuned CartPole-v1
+
+# begin: tuned Blackjack-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 200,000 steps each; best: trial 16 (seed 16),
+# mean greedy return -0.0482 over 10000 episodes. Evaluated on other seeds in docs/toy-text.md.
+Blackjack-v1:
+  policy: TabularPolicy
+  learning_rate: 0.05134685232251812
+  gamma: 0.9
+  exploration_rate: 0.026378053799338188
+  planning_steps: 2
+  buffer_size: 100000
+  replacement: reward
+  n_timesteps: 200000
+# end: tuned Blackjack-v1
+
+# begin: tuned FrozenLake8x8-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 300,000 steps each; best: trial 5 (seed 5),
+# mean greedy return 0.736 over 500 episodes. Evaluated on other seeds in docs/toy-text.md.
+FrozenLake8x8-v1:
+  policy: TabularPolicy
+  learning_rate: 0.0617635443728906
+  gamma: 0.95
+  exploration_rate: 0.04149630187130311
+  planning_steps: 2
+  buffer_size: 100000
+  replacement: reward
+  n_timesteps: 300000
+# end: tuned FrozenLake8x8-v1
+
+# begin: tuned FrozenLake-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 5 (seed 5),
+# mean greedy return 0.745 over 1000 episodes. Evaluated on other seeds in docs/toy-text.md.
+FrozenLake-v1:
+  policy: TabularPolicy
+  learning_rate: 0.25183695643518417
+  gamma: 0.99
+  exploration_rate: 0.056945854898249194
+  planning_steps: 1
+  buffer_size: 10000
+  replacement: time
+  n_timesteps: 100000
+# end: tuned FrozenLake-v1
+
+# begin: tuned Taxi-v4
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 19 (seed 19),
+# mean greedy return 9.85 over 20 episodes. Evaluated on other seeds in docs/toy-text.md.
+Taxi-v4:
+  policy: TabularPolicy
+  learning_rate: 0.09303214938559945
+  gamma: 0.99
+  exploration_rate: 0.01665128687932178
+  planning_steps: 2
+  buffer_size: 1000
+  replacement: time
+  n_timesteps: 100000
+# end: tuned Taxi-v4
+
+# begin: tuned CliffWalking-v1
+# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 50,000 steps each; best: trial 0 (seed 0),
+# mean greedy return -13 over 5 episodes. Evaluated on other seeds in docs/toy-text.md.
+CliffWalking-v1:
+  policy: TabularPolicy
+  learning_rate: 0.17592396166258592
+  gamma: 0.9
+  exploration_rate: 0.09435740455933013
+  planning_steps: 5
+  buffer_size: 1000
+  replacement: reward
+  n_timesteps: 50000
+  env_kwargs:
+    max_episode_steps: 100
+# end: tuned CliffWalking-v1

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
@@ -117,6 +118,20 @@ class _Lengths(BaseCallback):
         return True
 
 
+# A greedy policy on an env without a time limit may never end an episode (CliffWalking-v1's, walking into a wall):
+# its evaluation episodes are cut here, so that the trial ends with a poor score instead of hanging the sweep.
+EVALUATION_STEP_LIMIT = 10_000
+
+
+def evaluation_env(settings: SweepSettings) -> gym.Env:
+    """The env that scores a trial: ``gym.make(env, **env_kwargs)``, cut at :data:`EVALUATION_STEP_LIMIT` steps per
+    episode when it has no time limit of its own."""
+    env = settings.make_env()
+    if env.spec is None or env.spec.max_episode_steps is None:
+        env = gym.wrappers.TimeLimit(env, EVALUATION_STEP_LIMIT)
+    return env
+
+
 def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, trial: Any = None) -> float:
     """Learn with ``params`` from ``seed`` and score the run as the sweep does (reporting to ``trial`` if given)."""
     import optuna
@@ -129,7 +144,7 @@ def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, tria
         if settings.paper_metric:
             # minus the area under the learning curve per episode; a run that ended no episode scores its budget
             return -float(np.mean(lengths.lengths)) if lengths.lengths else -float(settings.n_timesteps)
-        eval_env = Monitor(settings.make_env())
+        eval_env = Monitor(evaluation_env(settings))
         eval_env.reset(seed=seed + 1_000_000)
         returns, _ = evaluate_policy(
             model, eval_env, n_eval_episodes=settings.n_eval_episodes, deterministic=True, return_episode_rewards=True
