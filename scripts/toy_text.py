@@ -38,7 +38,13 @@ from tune_classic_control import put_entry, run_study
 
 from sb3_ertsq.experiment import ALGORITHMS
 from sb3_ertsq.experiment.exact import exact_model, greedy_policy
-from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, default_hyperparams_file, load_hyperparams, resolve_hyperparams
+from sb3_ertsq.experiment.hyperparams import (
+    EXTRA_KEYS,
+    default_hyperparams_file,
+    load_hyperparams,
+    parse_overrides,
+    resolve_hyperparams,
+)
 from sb3_ertsq.experiment.protocol import paired_interval, parallel_map
 from sb3_ertsq.experiment.provenance import git_commit, machine
 from sb3_ertsq.experiment.report import update_section
@@ -79,8 +85,9 @@ def study_settings(algo: str, env_id: str, args: argparse.Namespace, root: Path)
         n_eval_episodes=min(env["eval_episodes"], 20) if args.quick else env["eval_episodes"],
         n_startup_trials=args.n_startup_trials,
         seed=0,
-        output_dir=str(root / env_id / algo),
-        search=SEARCH.get(algo),
+        output_dir=str(root / env_id / (algo + "".join(f"-{k}-{v}" for k, v in sorted(args.fixed.items())))),
+        fixed=dict(args.fixed) or None,
+        search={k: v for k, v in SEARCH.get(algo, {}).items() if k not in args.fixed} or None,
         env_kwargs=env["env_kwargs"] or None,
     )
 
@@ -90,8 +97,9 @@ def entry_block(summary: dict[str, Any], args: argparse.Namespace) -> str:
     written = (Path(summary["output_dir"]) / f"{summary['algo']}.yml").read_text()
     body = "\n".join(line for line in written.splitlines() if not line.startswith("#"))
     env = ENVS[summary["env"]]
+    fixed = "".join(f" -p {key}={value}" for key, value in args.fixed.items())
     return (
-        f"# Tuned by scripts/toy_text.py tune (commit {git_commit()}): {summary['trials']} trials of sb3-ertsq sweep\n"
+        f"# Tuned by scripts/toy_text.py tune{fixed} (commit {git_commit()}): {summary['trials']} trials of sb3-ertsq sweep\n"
         f"# (TPE after {args.n_startup_trials} random, median pruner, trial seeds {trial_seed(0, 0)}-"
         f"{trial_seed(0, args.n_trials - 1)}), {env['budget']:,} steps each; best: trial {summary['best_number']} "
         f"(seed {summary['best_seed']}),\n# mean greedy return {summary['best_value']:.4g} over {env['eval_episodes']} "
@@ -162,6 +170,7 @@ def env_report(env_id: str, runs: list[dict[str, Any]], algos: list[str]) -> tup
     optimum = exact.optimum()
     target = optimum.value - WITHIN * abs(optimum.value)
     steps = runs[0]["steps"]
+    first = min(r["seed"] for r in runs)
     curves = {algo: np.array([r["values"] for r in runs if r["algo"] == algo]) for algo in algos}
     n = len(next(iter(curves.values())))
     bound = f"; the best time-dependent policy: {optimum.bound:.4g}" if optimum.bound > optimum.value + 1e-9 else ""
@@ -169,7 +178,7 @@ def env_report(env_id: str, runs: list[dict[str, Any]], algos: list[str]) -> tup
         f"### {env_id}",
         "",
         f"Optimum (the best stationary policy, exactly): **{optimum.value:.4g}**{bound}. Within 5%: a return of "
-        f"{target:.4g} or more. {n} seeds ({FIRST_SEED}-{FIRST_SEED + n - 1}), {steps[-1]:,} steps, exact returns at "
+        f"{target:.4g} or more. {n} seeds ({first}-{first + n - 1}), {steps[-1]:,} steps, exact returns at "
         f"{len(steps) - 1} checkpoints.",
         "",
         "| method | the tuned entry | final return: mean [min, max] | seeds within 5% at the end | steps to within 5%: "
@@ -234,11 +243,20 @@ def plot(results: dict[str, dict[str, np.ndarray]], steps: dict[str, list[int]],
     plt.close(fig)
 
 
+def command_tail(args: argparse.Namespace) -> str:
+    tail = f" --first-seed {args.first_seed}" if args.first_seed != FIRST_SEED else ""
+    if args.envs != list(ENVS):
+        tail += " --envs " + " ".join(args.envs)
+    if args.algos != list(ALGOS):
+        tail += " --algos " + " ".join(args.algos)
+    return tail
+
+
 def evaluate(args: argparse.Namespace) -> None:
     checkpoints = 2 if args.quick else args.checkpoints
     budgets = {env_id: 2_000 if args.quick else ENVS[env_id]["budget"] for env_id in args.envs}
     order = sorted(args.envs, key=lambda env_id: -ENVS[env_id]["budget"] * (10 if env_id == "Blackjack-v1" else 1))
-    jobs = [(algo, env_id, FIRST_SEED + i, budgets[env_id], checkpoints, args.quick)
+    jobs = [(algo, env_id, args.first_seed + i, budgets[env_id], checkpoints, args.quick)
             for env_id in order for i in range(args.seeds) for algo in args.algos]  # fmt: skip
     start = time.perf_counter()
     runs = parallel_map(run_one, jobs, args.workers)
@@ -251,7 +269,7 @@ def evaluate(args: argparse.Namespace) -> None:
         sections.append(text)
     info = machine()
     header = (
-        f"Written by `python scripts/toy_text.py evaluate --seeds {args.seeds}`, commit {git_commit()}, "
+        f"Written by `python scripts/toy_text.py evaluate --seeds {args.seeds}{command_tail(args)}`, commit {git_commit()}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {info['cpu']} ({info['usable_cores']} usable cores); "
         f"{len(jobs)} runs in {wall / 60:.1f} min, {args.workers} at a time."
     )
@@ -260,7 +278,7 @@ def evaluate(args: argparse.Namespace) -> None:
     if args.quick:
         return
     plot(results, steps, FIGURE)
-    update_section(PAGE, "evaluation", body, TITLE)
+    update_section(PAGE, "evaluation" if args.first_seed == FIRST_SEED else f"evaluation-{args.first_seed}", body, TITLE)
     print(f"wrote {PAGE} and {FIGURE}")
 
 
@@ -272,11 +290,15 @@ def main() -> None:
     parser.add_argument("--n-trials", type=int, default=20, help="trials per study (the same for every method)")
     parser.add_argument("--n-startup-trials", type=int, default=8)
     parser.add_argument("--n-evaluations", type=int, default=4)
-    parser.add_argument("--seeds", type=int, default=20, help="held-out seeds per entry (from 2000)")
+    parser.add_argument("--seeds", type=int, default=20, help="held-out seeds per entry (from --first-seed)")
+    parser.add_argument("--first-seed", type=int, default=FIRST_SEED, help="the first held-out seed (default 2000)")
+    parser.add_argument("-p", "--params", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="tune: settings every trial of every study gets (its studies kept apart)")  # fmt: skip
     parser.add_argument("--checkpoints", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--quick", action="store_true", help="2 trials, then 2 seeds with the defaults, 2,000 steps")
     args = parser.parse_args()
+    args.fixed = parse_overrides(args.params)
     if args.quick:
         args.n_trials, args.n_startup_trials, args.seeds = 2, 1, 2
         args.envs = [env_id for env_id in args.envs if env_id in ("FrozenLake-v1", "CliffWalking-v1")]
