@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -63,8 +64,9 @@ class MushroomServer:
 
     def __init__(self, python: str) -> None:
         self.process = subprocess.Popen(
-            [python, str(ROOT / "benchmarks" / "mushroom_qlearning.py")], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            text=True, cwd=ROOT / "benchmarks",
+            # (absolute, not resolved: a venv's python is a link to the base interpreter)
+            [os.path.abspath(python), str(ROOT / "benchmarks" / "mushroom_qlearning.py")],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT / "benchmarks",
         )  # fmt: skip
 
     def run(self, env_id: str, steps: int) -> tuple[float, float]:

@@ -175,7 +175,7 @@ def env_report(env_id: str, runs: list[dict[str, Any]], algos: list[str]) -> tup
     n = len(next(iter(curves.values())))
     bound = f"; the best time-dependent policy: {optimum.bound:.4g}" if optimum.bound > optimum.value + 1e-9 else ""
     lines = [
-        f"### {env_id}",
+        f"### {env_id} (seeds {first}-{first + n - 1})",
         "",
         f"Optimum (the best stationary policy, exactly): **{optimum.value:.4g}**{bound}. Within 5%: a return of "
         f"{target:.4g} or more. {n} seeds ({first}-{first + n - 1}), {steps[-1]:,} steps, exact returns at "
@@ -273,13 +273,14 @@ def evaluate(args: argparse.Namespace) -> None:
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {info['cpu']} ({info['usable_cores']} usable cores); "
         f"{len(jobs)} runs in {wall / 60:.1f} min, {args.workers} at a time."
     )
-    body = header + "\n\n" + "\n\n".join(sections) + "\n\n![Exact greedy return along learning](img/toy_text_curves.png)"
+    figure = FIGURE if args.first_seed == FIRST_SEED else FIGURE.with_name(f"{FIGURE.stem}_{args.first_seed}.png")
+    body = header + "\n\n" + "\n\n".join(sections) + f"\n\n![Exact greedy return along learning](img/{figure.name})"
     print(body)
     if args.quick:
         return
-    plot(results, steps, FIGURE)
+    plot(results, steps, figure)
     update_section(PAGE, "evaluation" if args.first_seed == FIRST_SEED else f"evaluation-{args.first_seed}", body, TITLE)
-    print(f"wrote {PAGE} and {FIGURE}")
+    print(f"wrote {PAGE} and {figure}")
 
 
 def main() -> None:

@@ -92,16 +92,16 @@ FrozenLake8x8-v1:
 # end: tuned FrozenLake8x8-v1
 
 # begin: tuned FrozenLake-v1
-# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
-# (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 2 (seed 2),
-# mean greedy return 0.68 over 1000 episodes. Evaluated on other seeds in docs/toy-text.md.
+# Tuned by scripts/toy_text.py tune -p transition_model=sample (commit e6f72b96): 20 trials of sb3-ertsq sweep
+# (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 7 (seed 7),
+# mean greedy return 0.763 over 1000 episodes. Evaluated on other seeds in docs/toy-text.md.
 FrozenLake-v1:
   policy: TabularPolicy
-  learning_rate: 0.11867346710725467
-  gamma: 0.9
-  exploration_rate: 0.04211555360168227
-  planning_steps: 15
-  transition_model: last
+  transition_model: sample
+  learning_rate: 0.2725746454140504
+  gamma: 0.995
+  exploration_rate: 0.014582311370071233
+  planning_steps: 5
   n_timesteps: 100000
 # end: tuned FrozenLake-v1
 
