@@ -64,7 +64,7 @@ CartPole-v1:
 # end: tuned CartPole-v1
 
 # begin: tuned Blackjack-v1
-# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# Tuned by scripts/toy_text.py tune (commit 27beb7a8 + uncommitted changes): 20 trials of sb3-ertsq sweep
 # (TPE after 8 random, median pruner, trial seeds 0-19), 200,000 steps each; best: trial 11 (seed 11),
 # mean greedy return -0.0463 over 10000 episodes. Evaluated on other seeds in docs/toy-text.md.
 Blackjack-v1:
@@ -78,7 +78,7 @@ Blackjack-v1:
 # end: tuned Blackjack-v1
 
 # begin: tuned FrozenLake8x8-v1
-# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# Tuned by scripts/toy_text.py tune (commit 27beb7a8 + uncommitted changes): 20 trials of sb3-ertsq sweep
 # (TPE after 8 random, median pruner, trial seeds 0-19), 300,000 steps each; best: trial 19 (seed 19),
 # mean greedy return 0.864 over 500 episodes. Evaluated on other seeds in docs/toy-text.md.
 FrozenLake8x8-v1:
@@ -92,7 +92,7 @@ FrozenLake8x8-v1:
 # end: tuned FrozenLake8x8-v1
 
 # begin: tuned FrozenLake-v1
-# Tuned by scripts/toy_text.py tune -p transition_model=sample (commit e6f72b96): 20 trials of sb3-ertsq sweep
+# Tuned by scripts/toy_text.py tune -p transition_model=sample (commit 683df264): 20 trials of sb3-ertsq sweep
 # (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 7 (seed 7),
 # mean greedy return 0.763 over 1000 episodes. Evaluated on other seeds in docs/toy-text.md.
 FrozenLake-v1:
@@ -106,7 +106,7 @@ FrozenLake-v1:
 # end: tuned FrozenLake-v1
 
 # begin: tuned Taxi-v4
-# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# Tuned by scripts/toy_text.py tune (commit 27beb7a8 + uncommitted changes): 20 trials of sb3-ertsq sweep
 # (TPE after 8 random, median pruner, trial seeds 0-19), 100,000 steps each; best: trial 19 (seed 19),
 # mean greedy return 9.85 over 20 episodes. Evaluated on other seeds in docs/toy-text.md.
 Taxi-v4:
@@ -120,7 +120,7 @@ Taxi-v4:
 # end: tuned Taxi-v4
 
 # begin: tuned CliffWalking-v1
-# Tuned by scripts/toy_text.py tune (commit 0ec9334f + uncommitted changes): 20 trials of sb3-ertsq sweep
+# Tuned by scripts/toy_text.py tune (commit 27beb7a8 + uncommitted changes): 20 trials of sb3-ertsq sweep
 # (TPE after 8 random, median pruner, trial seeds 0-19), 50,000 steps each; best: trial 0 (seed 0),
 # mean greedy return -13 over 5 episodes. Evaluated on other seeds in docs/toy-text.md.
 CliffWalking-v1:
