@@ -34,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from tune_classic_control import put_entry, run_study
+from tune_classic_control import put_entry, run_studies
 
 from sb3_ertsq.experiment import ALGORITHMS
 from sb3_ertsq.experiment.exact import exact_model, greedy_policy
@@ -113,14 +113,7 @@ def tune(args: argparse.Namespace) -> None:
     order = sorted(args.envs, key=lambda env_id: -ENVS[env_id]["budget"] * (10 if env_id == "Blackjack-v1" else 1))
     jobs = [study_settings(algo, env_id, args, root) for env_id in order for algo in args.algos]
 
-    def progress(index: int, summary: dict[str, Any]) -> None:
-        print(
-            f"  {summary['env']} {summary['algo']}: best {summary['best_value']:.4g} (trial {summary['best_number']}), "
-            f"{summary['complete']}/{summary['pruned']}/{summary['fail']}, {summary['seconds'] / 60:.1f} min",
-            flush=True,
-        )
-
-    summaries = parallel_map(run_study, jobs, args.workers, on_result=progress)
+    summaries = run_studies(jobs, args.workers, ".4g")
     for summary in summaries:
         block = entry_block(summary, args)
         if args.quick:

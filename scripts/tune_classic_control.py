@@ -92,6 +92,20 @@ def run_study(settings: SweepSettings) -> dict[str, Any]:
     }
 
 
+def run_studies(jobs: list[SweepSettings], workers: int, value_format: str = ".1f") -> list[dict[str, Any]]:
+    """:func:`run_study` for every job, ``workers`` at a time, printing a line per study as it ends."""
+
+    def progress(index: int, summary: dict[str, Any]) -> None:
+        print(
+            f"  {summary['env']} {summary['algo']}: best {summary['best_value']:{value_format}} (trial "
+            f"{summary['best_number']}), {summary['complete']}/{summary['pruned']}/{summary['fail']}, "
+            f"{summary['seconds'] / 60:.1f} min",
+            flush=True,
+        )
+
+    return parallel_map(run_study, jobs, workers, on_result=progress)
+
+
 def put_entry(path: Path, env_id: str, block: str) -> None:
     """Write ``block`` as the tuned entry of ``env_id`` in ``path``, replacing the previous one (kept by markers)."""
     begin, end = f"# begin: tuned {env_id}", f"# end: tuned {env_id}"
@@ -172,14 +186,7 @@ def main() -> None:
     jobs = [study_settings(algo, env_id, args, root) for env_id in order for algo in reversed(args.algos)]
     start = time.perf_counter()
 
-    def progress(index: int, summary: dict[str, Any]) -> None:
-        print(
-            f"  {summary['env']} {summary['algo']}: best {summary['best_value']:.1f} (trial {summary['best_number']}), "
-            f"{summary['complete']}/{summary['pruned']}/{summary['fail']}, {summary['seconds'] / 60:.1f} min",
-            flush=True,
-        )
-
-    summaries = parallel_map(run_study, jobs, args.workers, on_result=progress)
+    summaries = run_studies(jobs, args.workers)
     wall = time.perf_counter() - start
     body = table(summaries)
     print(body)
