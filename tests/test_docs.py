@@ -36,6 +36,8 @@ NOT_RUN = {
     "python scripts/reproduce_paper.py": "3-6 minutes; its --quick mode runs in tests/test_reproduce_paper.py",
     "python benchmarks/bench_speed.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
     "python benchmarks/bench_gym_envs.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
+    "python benchmarks/bench_toy_text.py": "minutes of timing, and MushroomRL in a venv of its own; its --quick mode runs "
+    "in tests/test_benchmarks.py",
 }
 # Make targets that run as their recipes (read from the Makefile), the installation they depend on being CI's own.
 MAKE_RECIPES = ("make train",)
