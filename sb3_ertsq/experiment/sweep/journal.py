@@ -14,6 +14,7 @@ error (see there).
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import re
@@ -131,32 +132,27 @@ def check_journal(path: Path) -> None:
         )
 
 
+@functools.cache
 def journal_lock_class() -> type:
     """:class:`JournalLock` (built on first use: Optuna is imported only when a sweep runs)."""
-    global _JOURNAL_LOCK
-    if _JOURNAL_LOCK is None:
-        from optuna.storages.journal import JournalFileSymlinkLock
+    from optuna.storages.journal import JournalFileSymlinkLock
 
-        class JournalLock(JournalFileSymlinkLock):
-            """Optuna's default journal lock, whose ``release()`` does not fail when the lock is already gone.
+    class JournalLock(JournalFileSymlinkLock):
+        """Optuna's default journal lock, whose ``release()`` does not fail when the lock is already gone.
 
-            Optuna's ``release()`` raises ``RuntimeError("did not possess lock")`` when the lock file is not there,
-            which happens in two cases that are not errors: another worker released it by force (Optuna's 30 s
-            grace period) while this one was stopped or suspended holding it, after its write was made; and a
-            Ctrl-C that lands in ``acquire()`` before the lock was taken, where Optuna releases on the way out,
-            so that the ``RuntimeError`` replaced the ``KeyboardInterrupt`` and a sweep took the Ctrl-C for one
-            failed trial.
-            """
+        Optuna's ``release()`` raises ``RuntimeError("did not possess lock")`` when the lock file is not there,
+        which happens in two cases that are not errors: another worker released it by force (Optuna's 30 s
+        grace period) while this one was stopped or suspended holding it, after its write was made; and a
+        Ctrl-C that lands in ``acquire()`` before the lock was taken, where Optuna releases on the way out,
+        so that the ``RuntimeError`` replaced the ``KeyboardInterrupt`` and a sweep took the Ctrl-C for one
+        failed trial.
+        """
 
-            def release(self) -> None:
-                with contextlib.suppress(RuntimeError):
-                    super().release()
+        def release(self) -> None:
+            with contextlib.suppress(RuntimeError):
+                super().release()
 
-        _JOURNAL_LOCK = JournalLock
-    return _JOURNAL_LOCK
-
-
-_JOURNAL_LOCK: type | None = None
+    return JournalLock
 
 
 def journal_backend(path: Path) -> Any:
