@@ -117,10 +117,14 @@ def run_round_job(job: RoundJob) -> RoundResult:
     return run_round(*job)
 
 
-def paired_interval(differences: np.ndarray, rng: np.random.Generator, resamples: int = 10_000) -> tuple[float, float]:
-    """The 95% percentile bootstrap interval of the mean of paired differences (one per seed the methods share)."""
+def paired_interval(
+    differences: np.ndarray, rng: np.random.Generator, resamples: int = 10_000, confidence: float = 0.95
+) -> tuple[float, float]:
+    """The percentile bootstrap interval (95% by default) of the mean of paired differences (one per seed the
+    methods share)."""
+    tail = round((1 - confidence) / 2 * 100, 10)  # 2.5 exactly for 95%
     means = rng.choice(differences, size=(resamples, differences.size), replace=True).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+    return float(np.percentile(means, tail)), float(np.percentile(means, 100 - tail))
 
 
 def parallel_map(

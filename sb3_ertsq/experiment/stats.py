@@ -8,8 +8,9 @@ than whether two separately bootstrapped intervals overlap. Across envs, scores 
 mean (IQM) of all runs, with a bootstrap that resamples runs within each env (stratified), and by the probability
 that a run of one method beats a run of the other on the same env.
 
-scipy does the tests and the bootstrap where it has them (``scipy.stats.wilcoxon``, ``scipy.stats.bootstrap``,
-``scipy.stats.trim_mean``, ``scipy.stats.mannwhitneyu``); Holm's step-down correction and the stratified resampling
+scipy does the tests where it has them (``scipy.stats.wilcoxon``, ``scipy.stats.trim_mean``,
+``scipy.stats.mannwhitneyu``); the paired bootstrap is the one the reports' scripts use
+(``sb3_ertsq.experiment.protocol.paired_interval``); Holm's step-down correction and the stratified resampling
 are a few lines here. scipy is imported on first use (``pip install "sb3-ertsq[experiments]"``).
 """
 
@@ -20,6 +21,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from sb3_ertsq.experiment.protocol import paired_interval
 
 CONFIDENCE = 0.95
 RESAMPLES = 10_000
@@ -63,25 +66,18 @@ def paired_difference(
 ) -> PairedDifference:
     """Compare two methods' scores on the same seeds (``first[i]`` and ``second[i]`` from seed i).
 
-    The interval is the percentile bootstrap of the mean difference (``scipy.stats.bootstrap``, resampling seeds);
+    The interval is the percentile bootstrap of the mean difference, resampling seeds (the project's one
+    implementation, ``sb3_ertsq.experiment.protocol.paired_interval``, which the reports' scripts use too);
     the p-value is the two-sided Wilcoxon signed-rank test of the differences (1.0 when every difference is 0).
     """
     stats = _scipy_stats()
     differences = _paired(first, second)
-    mean = float(differences.mean())
-    if np.all(differences == differences[0]):
-        low = high = mean  # no spread to resample
-    else:
-        interval = stats.bootstrap(
-            (differences,), np.mean, confidence_level=confidence, n_resamples=RESAMPLES, method="percentile",
-            random_state=np.random.default_rng(seed),
-        ).confidence_interval  # fmt: skip
-        low, high = float(interval.low), float(interval.high)
+    low, high = paired_interval(differences, np.random.default_rng(seed), RESAMPLES, confidence)
     if np.all(differences == 0):
         p_value = 1.0
     else:
         p_value = float(stats.wilcoxon(differences, zero_method="zsplit").pvalue)
-    return PairedDifference(mean, low, high, int((differences > 0).sum()), int(differences.size), p_value)
+    return PairedDifference(float(differences.mean()), low, high, int((differences > 0).sum()), int(differences.size), p_value)
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
