@@ -119,7 +119,9 @@ def cases(
         n = max(500, int(steps * scale))
         out.append((env_id, RAW, "raw `env.step` (gym.make)", n, functools.partial(raw_steps, env_id)))
         for key, label, algo, fast, share in learners:
-            run = functools.partial(learn_steps, algo, env_id, bounds, fast, workdir=workdir, bins=bins)
+            run: Callable[[int], tuple[float, float]] = functools.partial(
+                learn_steps, algo, env_id, bounds, fast, workdir=workdir, bins=bins
+            )
             out.append((env_id, key, label, max(500, int(n * share)), run))
         for key, label, share, run in extra(env_id) if extra is not None else []:
             out.append((env_id, key, label, max(500, int(n * share)), run))

@@ -28,10 +28,14 @@ class GymnasiumTable(Environment):
 
     def __init__(self, env_id: str) -> None:
         self.env = gym.make(env_id)
-        space = self.env.observation_space
-        self.sizes = [int(part.n) for part in space.spaces] if isinstance(space, gym.spaces.Tuple) else [int(space.n)]
-        horizon = self.env.spec.max_episode_steps or np.inf
-        info = MDPInfo(Discrete(int(np.prod(self.sizes))), Discrete(int(self.env.action_space.n)), 0.99, horizon)
+        space, actions = self.env.observation_space, self.env.action_space
+        parts = space.spaces if isinstance(space, gym.spaces.Tuple) else (space,)
+        if not all(isinstance(part, gym.spaces.Discrete) for part in parts) or not isinstance(actions, gym.spaces.Discrete):
+            raise ValueError(f"{env_id}: needs Discrete (or a Tuple of Discrete) observations and Discrete actions")
+        self.sizes = [int(part.n) for part in parts if isinstance(part, gym.spaces.Discrete)]
+        spec = self.env.spec
+        horizon = (spec.max_episode_steps if spec is not None else None) or np.inf
+        info = MDPInfo(Discrete(int(np.prod(self.sizes))), Discrete(int(actions.n)), 0.99, horizon)
         super().__init__(info)
         self._seeded = False
 
