@@ -1,8 +1,9 @@
 """The ``sb3-ertsq`` command: its subcommands' parsers, each handing its arguments to the code that does the work.
 
 ``train`` (:mod:`sb3_ertsq.experiment.train`), ``compile`` (:mod:`sb3_ertsq.precompile`), ``sweep``
-(:mod:`sb3_ertsq.experiment.sweep`), ``enjoy`` (:mod:`sb3_ertsq.experiment.enjoy`) and ``plot``
-(:mod:`sb3_ertsq.experiment.plot`). Mistakes found after parsing are reported as usage errors of the subcommand.
+(:mod:`sb3_ertsq.experiment.sweep`), ``enjoy`` (:mod:`sb3_ertsq.experiment.enjoy`), ``plot``
+(:mod:`sb3_ertsq.experiment.plot`) and ``experiment`` (:mod:`sb3_ertsq.experiment.engine`). Mistakes found after
+parsing are reported as usage errors of the subcommand.
 """
 
 from __future__ import annotations
@@ -92,7 +93,70 @@ def build_parser(prog: str = "sb3-ertsq") -> argparse.ArgumentParser:
     add_plot_arguments(
         commands.add_parser("plot", help="plot learning curves, or a model's tree", description=PLOT_DESCRIPTION)
     )
+    add_experiment_arguments(
+        commands.add_parser(
+            "experiment", help="run a spec's runs, report them with paired statistics", description=EXPERIMENT_DESCRIPTION
+        )
+    )
     return parser
+
+
+EXPERIMENT_DESCRIPTION = (
+    "Run the (method, env, seed) runs of a spec file (experiments/*.yml), one record per run, resuming where a run "
+    "stopped, on local worker processes or a Dask cluster; report them with paired statistics (docs/experiments.md)."
+)
+
+
+def add_experiment_arguments(parser: argparse.ArgumentParser) -> None:
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    run = actions.add_parser("run", help="run the spec's runs that have no record yet", description=EXPERIMENT_DESCRIPTION)
+    run.add_argument("spec", type=Path, help="the spec file (YAML)")
+    run.add_argument("--out", type=Path, required=True, help="the experiment folder: spec.yml, records/, log.txt")
+    run.add_argument("--methods", nargs="+", default=None, help="only these methods of the spec (its keys)")
+    run.add_argument("--envs", nargs="+", default=None, help="only these envs of the spec")
+    run.add_argument("--seeds", type=int, default=None, help="only the spec's first N seeds")
+    run.add_argument("--workers", type=int, default=1, help="local worker processes (default: 1)")
+    run.add_argument(
+        "--scheduler", default=None, help="the address of a Dask scheduler (tcp://host:8786): run there, not locally"
+    )
+    run.set_defaults(command_parser=run)
+    report = actions.add_parser("report", help="tables and plots of an experiment folder's records")
+    report.add_argument("folder", type=Path, help="an experiment folder (written by experiment run)")
+    report.add_argument("--reference", default=None, help="the method the others are compared with (default: the spec's)")
+    report.add_argument("--output", type=Path, default=None, help="where report.md and img/ go (default: the folder)")
+    report.add_argument(
+        "--allow-tuning-seeds",
+        action="store_true",
+        help="report records whose seeds the spec's tuning_seeds lists (refused by default)",
+    )
+    report.set_defaults(command_parser=report)
+    pack = actions.add_parser("pack", help="pack the records into records.jsonl.gz (byte-reproducible)")
+    pack.add_argument("folder", type=Path, help="an experiment folder")
+    pack.set_defaults(command_parser=pack)
+
+
+def _run_experiment(namespace: argparse.Namespace) -> int:
+    from sb3_ertsq.experiment.engine import load_spec, pack, run_experiment
+
+    try:
+        if namespace.action == "run":
+            spec = load_spec(namespace.spec).narrowed(namespace.methods, namespace.envs, namespace.seeds)
+            run_experiment(spec, namespace.out, workers=namespace.workers, scheduler=namespace.scheduler)
+        elif namespace.action == "report":
+            from sb3_ertsq.experiment.engine.analysis import report_experiment
+
+            written = report_experiment(
+                namespace.folder, namespace.output, namespace.reference, allow_tuning_seeds=namespace.allow_tuning_seeds
+            )
+            print(f"wrote {written}")
+        else:
+            path, count = pack(namespace.folder)
+            print(f"packed {count} records into {path}")
+    except ExperimentError as error:
+        usage_error(namespace.command_parser, error)
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    return 0
 
 
 PLOT_DESCRIPTION = (
@@ -382,6 +446,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "sb3-ertsq") -> int:
         return _run_enjoy(namespace)
     if namespace.command == "plot":
         return _run_plot(namespace)
+    if namespace.command == "experiment":
+        return _run_experiment(namespace)
     return _run_train(namespace.command_parser, namespace, shlex.join([prog, *argv]))
 
 

@@ -1,0 +1,28 @@
+"""The experiment engine (docs/experiments.md): a spec's (method, env, seed) runs, one record each, on local worker
+processes or a Dask cluster, and reports with paired statistics.
+
+- :mod:`~sb3_ertsq.experiment.engine.spec`: the spec file, checked (:func:`load_spec`);
+- :mod:`~sb3_ertsq.experiment.engine.execute`: one run, learnt and evaluated, as a record;
+- :mod:`~sb3_ertsq.experiment.engine.records`: the experiment folder: records written whole, read back, packed;
+- :mod:`~sb3_ertsq.experiment.engine.backends`: local processes or Dask;
+- :mod:`~sb3_ertsq.experiment.engine.runner`: ``sb3-ertsq experiment run``, resuming (:func:`run_experiment`);
+- :mod:`~sb3_ertsq.experiment.engine.metrics`: the per-run and pooled metrics;
+- :mod:`~sb3_ertsq.experiment.engine.analysis`: ``sb3-ertsq experiment report`` (:func:`report_experiment`).
+"""
+
+from sb3_ertsq.experiment.engine.records import pack, read_records
+from sb3_ertsq.experiment.engine.runner import RunSummary, run_experiment
+from sb3_ertsq.experiment.engine.spec import EnvPlan, ExperimentSpec, MethodPlan, Run, load_spec, parse_spec
+
+__all__ = [
+    "EnvPlan",
+    "ExperimentSpec",
+    "MethodPlan",
+    "Run",
+    "RunSummary",
+    "load_spec",
+    "pack",
+    "parse_spec",
+    "read_records",
+    "run_experiment",
+]
