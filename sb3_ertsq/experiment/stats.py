@@ -16,7 +16,7 @@ are a few lines here. scipy is imported on first use (``pip install "sb3-ertsq[e
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +24,8 @@ import numpy as np
 
 from sb3_ertsq.experiment.protocol import paired_interval
 
+# One score per run (or per seed): a sequence or a 1-D array.
+Scores = Sequence[float] | np.ndarray
 CONFIDENCE = 0.95
 RESAMPLES = 10_000
 
@@ -36,7 +38,7 @@ def _scipy_stats() -> Any:
     return stats
 
 
-def _paired(first: Sequence[float], second: Sequence[float]) -> np.ndarray:
+def _paired(first: Scores, second: Scores) -> np.ndarray:
     a, b = np.asarray(first, dtype=np.float64), np.asarray(second, dtype=np.float64)
     if a.ndim != 1 or a.shape != b.shape or a.size < 2:
         raise ValueError(
@@ -61,9 +63,7 @@ class PairedDifference:
     p_value: float
 
 
-def paired_difference(
-    first: Sequence[float], second: Sequence[float], seed: int = 0, confidence: float = CONFIDENCE
-) -> PairedDifference:
+def paired_difference(first: Scores, second: Scores, seed: int = 0, confidence: float = CONFIDENCE) -> PairedDifference:
     """Compare two methods' scores on the same seeds (``first[i]`` and ``second[i]`` from seed i).
 
     The interval is the percentile bootstrap of the mean difference, resampling seeds (the project's one
@@ -78,6 +78,45 @@ def paired_difference(
     else:
         p_value = float(stats.wilcoxon(differences, zero_method="zsplit").pvalue)
     return PairedDifference(float(differences.mean()), low, high, int((differences > 0).sum()), int(differences.size), p_value)
+
+
+def paired_statistic_difference(
+    first: np.ndarray,
+    second: np.ndarray,
+    statistic: Callable[[np.ndarray], np.ndarray],
+    seed: int = 0,
+    resamples: int = 2_000,
+    confidence: float = CONFIDENCE,
+) -> PairedDifference:
+    """Compare two methods by a statistic of all their seeds at once (the paper's first crossing of the mean curve),
+    keeping the seeds paired: ``first[i]`` and ``second[i]`` are seed i's rows.
+
+    ``statistic`` maps an array (..., seeds, ...) of rows to one value per leading index (vectorized). The interval
+    resamples seeds with replacement, the same seeds for both methods (a paired bootstrap); the p-value is a paired
+    permutation test: under "no difference" the two rows of a seed are exchangeable, so each resample swaps them on
+    a random half of the seeds; p = (1 + #{|Δ*| >= |Δ|}) / (1 + resamples). The rows on which the first method is
+    better are not defined for a pooled statistic: ``better`` is -1.
+    """
+    a, b = np.asarray(first, dtype=np.float64), np.asarray(second, dtype=np.float64)
+    if a.shape != b.shape or a.ndim < 2 or a.shape[0] < 2:
+        raise ValueError(f"paired rows: two arrays of the same shape (seeds >= 2, ...), got {a.shape} and {b.shape}")
+    observed = float(statistic(a[None])[0] - statistic(b[None])[0])
+    rng = np.random.default_rng(seed)
+    n = a.shape[0]
+    boots, swaps = [], []
+    for start in range(0, resamples, 100):  # 100 resamples at a time: (100, seeds, episodes) stays small
+        size = min(100, resamples - start)
+        index = rng.integers(n, size=(size, n))
+        boots.append(statistic(a[index]) - statistic(b[index]))
+        mask = rng.random((size, n)) < 0.5
+        mask = mask.reshape(mask.shape + (1,) * (a.ndim - 1))
+        swaps.append(statistic(np.where(mask, b[None], a[None])) - statistic(np.where(mask, a[None], b[None])))
+    tail = (1 - confidence) / 2 * 100
+    draws = np.concatenate(boots)
+    null = np.concatenate(swaps)
+    p_value = float((1 + np.sum(np.abs(null) >= abs(observed) - 1e-12)) / (1 + null.size))
+    low, high = np.percentile(draws, [tail, 100 - tail])
+    return PairedDifference(observed, float(low), float(high), -1, n, min(1.0, p_value))
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
@@ -96,7 +135,7 @@ def holm(p_values: Sequence[float]) -> list[float]:
 
 
 # ---------------------------------------------------------------------------------------------- across envs
-def _runs_by_env(scores: Mapping[str, Sequence[float]]) -> dict[str, np.ndarray]:
+def _runs_by_env(scores: Mapping[str, Scores]) -> dict[str, np.ndarray]:
     if not scores:
         raise ValueError("scores by env: give at least one env")
     out = {}
@@ -108,7 +147,7 @@ def _runs_by_env(scores: Mapping[str, Sequence[float]]) -> dict[str, np.ndarray]
     return out
 
 
-def iqm(scores: Sequence[float] | np.ndarray) -> float:
+def iqm(scores: Scores) -> float:
     """The interquartile mean: the mean of the middle 50% of the scores (``scipy.stats.trim_mean(x, 0.25)``)."""
     return float(_scipy_stats().trim_mean(np.asarray(scores, dtype=np.float64), 0.25))
 
@@ -123,7 +162,7 @@ class Aggregate:
 
 
 def iqm_across_envs(
-    scores: Mapping[str, Sequence[float]], seed: int = 0, confidence: float = CONFIDENCE, resamples: int = RESAMPLES
+    scores: Mapping[str, Scores], seed: int = 0, confidence: float = CONFIDENCE, resamples: int = RESAMPLES
 ) -> Aggregate:
     """The IQM of every run of every env (scores normalized per env beforehand, so that envs are comparable), with
     the percentile interval of a bootstrap that resamples runs within each env (rliable's stratified bootstrap)."""
@@ -137,7 +176,7 @@ def iqm_across_envs(
     return Aggregate(value, float(np.percentile(draws, tail)), float(np.percentile(draws, 100 - tail)))
 
 
-def probability_of_improvement(first: Mapping[str, Sequence[float]], second: Mapping[str, Sequence[float]]) -> float:
+def probability_of_improvement(first: Mapping[str, Scores], second: Mapping[str, Scores]) -> float:
     """P(a run of ``first`` scores above a run of ``second`` on the same env), ties counting half, averaged over
     envs: the Mann-Whitney U statistic over n*m per env (``scipy.stats.mannwhitneyu``)."""
     a, b = _runs_by_env(first), _runs_by_env(second)
@@ -148,7 +187,7 @@ def probability_of_improvement(first: Mapping[str, Sequence[float]], second: Map
     return float(np.mean(shares))
 
 
-def performance_profile(scores: Mapping[str, Sequence[float]], thresholds: Sequence[float]) -> np.ndarray:
+def performance_profile(scores: Mapping[str, Scores], thresholds: Scores) -> np.ndarray:
     """The share of all runs (every env's, normalized) that score above each threshold τ (rliable's run-score
     distribution)."""
     runs = np.concatenate(list(_runs_by_env(scores).values()))
@@ -162,6 +201,7 @@ __all__ = [
     "iqm",
     "iqm_across_envs",
     "paired_difference",
+    "paired_statistic_difference",
     "performance_profile",
     "probability_of_improvement",
 ]
