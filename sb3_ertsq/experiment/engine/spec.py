@@ -6,7 +6,7 @@ A spec (``experiments/*.yml``; docs/experiments.md has the full format)::
     seeds: {first: 0, count: 40}          # or a list of seeds
     tuning_seeds: []                      # seeds a sweep or a choice used: a report refuses their records
     envs:
-      MountainCarEnv-v0: {episodes: 200, max_episode_steps: 2000, threshold: 600}
+      MountainCarEnv-v0: {episodes: 200, max_episode_steps: 2000, threshold: 600}   # the env's time limit
       CartPole-v1: {steps: 50000, evaluation_episodes: 10, settings: {bounds: [[...], [...]]}}
     methods:
       ertsq: {algo: ertsq}                               # the env's entry of sb3_ertsq/hyperparams/ertsq.yml
@@ -213,15 +213,21 @@ def _env_plan(env_id: str, entry: Any) -> EnvPlan:
     what = f"envs.{env_id}"
     entry = _mapping(entry, what)
     _known(entry, ENV_KEYS, what)
+    limit = _registered_max_steps(env_id)
     episodes, steps = entry.get("episodes"), entry.get("steps")
     if (episodes is None) == (steps is None):
         raise ExperimentError(f"{what}: give the budget as exactly one of episodes: E or steps: N")
     max_steps = entry.get("max_episode_steps")
     if episodes is not None:
         _positive_int(episodes, f"{what}.episodes")
-        if max_steps is None:
-            max_steps = _registered_max_steps(env_id)
-        _positive_int(max_steps, f"{what}.max_episode_steps")
+        if limit is None:
+            raise ExperimentError(f"{what}: an episode budget needs an env with a time limit (gymnasium's max_episode_steps)")
+        if max_steps is not None and max_steps != limit:
+            raise ExperimentError(
+                f"{what}.max_episode_steps is {shown(max_steps)}, but the env's time limit is {limit}: an episode "
+                "budget runs the registered env, so give its limit or leave max_episode_steps out"
+            )
+        max_steps = limit
     else:
         _positive_int(steps, f"{what}.steps")
     threshold = entry.get("threshold")
@@ -235,7 +241,8 @@ def _env_plan(env_id: str, entry: Any) -> EnvPlan:
     return EnvPlan(env_id, episodes, steps, max_steps, None if threshold is None else float(threshold), evaluation, settings)
 
 
-def _registered_max_steps(env_id: str) -> int:
+def _registered_max_steps(env_id: str) -> int | None:
+    """The registered env's time limit (None: none); an id gymnasium does not know is an error."""
     import gymnasium as gym
 
     import sb3_ertsq.envs  # noqa: F401  (registers the built-in envs)
@@ -243,10 +250,8 @@ def _registered_max_steps(env_id: str) -> int:
     try:
         limit = gym.spec(env_id).max_episode_steps
     except gym.error.Error as error:
-        raise ExperimentError(f"envs.{env_id}: {error}") from None
-    if limit is None:
-        raise ExperimentError(f"envs.{env_id}: the env has no time limit; an episode budget needs max_episode_steps")
-    return int(limit)
+        raise ExperimentError(f"envs.{env_id}: unknown env id ({error})") from None
+    return None if limit is None else int(limit)
 
 
 def _method_plan(key: str, entry: Any, envs: Mapping[str, EnvPlan]) -> MethodPlan:
