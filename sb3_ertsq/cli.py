@@ -123,7 +123,13 @@ def add_experiment_arguments(parser: argparse.ArgumentParser) -> None:
     report = actions.add_parser("report", help="tables and plots of an experiment folder's records")
     report.add_argument("folder", type=Path, help="an experiment folder (written by experiment run)")
     report.add_argument("--reference", default=None, help="the method the others are compared with (default: the spec's)")
-    report.add_argument("--output", type=Path, default=None, help="where report.md and img/ go (default: the folder)")
+    report.add_argument(
+        "--output",
+        type=Path,
+        default=None,
+        help="a folder for report.md, report.json and img/ (default: the experiment folder), or PAGE.md: that page, "
+        "PAGE.json and img/ beside it",
+    )
     report.add_argument(
         "--allow-tuning-seeds",
         action="store_true",

@@ -10,8 +10,11 @@ Parts (``--only`` picks some):
   and episodes until the average falls to 700 (mountain car) / 1000 (maze) steps.
 * ``partitions`` — Fig. 11: the maze partition of each split rule after one round.
 
-Settings come from ``sb3_ertsq/hyperparams/<algo>.yml``; round k of every method uses seed ``--seed + k``. The raw
-per-episode lengths go to ``<output-dir>/results.json``; ``--from-json`` re-renders the tables and figures from it.
+The rounds are the runs of ``experiments/paper.yml`` (settings: ``sb3_ertsq/hyperparams/<algo>.yml``; round k of
+every method uses seed k), run by the experiment engine (``sb3-ertsq experiment run``: one record per round in
+``--records``, default ``experiments/results/paper``, so a stopped run resumes and a finished round never runs
+again); its paired report goes to ``<output-dir>/reports/paper.md``. The per-episode lengths also go to
+``<output-dir>/results.json``; ``--from-json`` re-renders this page's tables and figures from it.
 
     python scripts/reproduce_paper.py                       # the full protocol: writes docs/results.md, docs/img/*
     python scripts/reproduce_paper.py --rounds 10 --episodes-scale 0.5 --output-dir /tmp/repro
@@ -27,26 +30,29 @@ import json
 import sys
 import tempfile
 import time
-from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from sb3_ertsq import ERTSQ
 from sb3_ertsq.experiment import ALGORITHMS, PAPER_PROTOCOL, paper_hyperparams
+from sb3_ertsq.experiment.engine import ExperimentSpec, parse_spec, read_records, run_experiment
+from sb3_ertsq.experiment.engine.analysis import report_experiment
 from sb3_ertsq.experiment.protocol import (
     EpisodeRecorder,
     bootstrap_episodes_to_threshold,
     mean_curve_with_ci,
     parallel_map,
-    run_round_job,
 )
 from sb3_ertsq.experiment.provenance import machine as machine_info
 from sb3_ertsq.version import __version__
 
 ROOT = Path(__file__).resolve().parents[1]
+PAPER_SPEC = ROOT / "experiments" / "paper.yml"
+PAPER_RECORDS = ROOT / "experiments" / "results" / "paper"
 PARTS = ("methods", "split-rules", "partitions")
 ENVS = ("MountainCarEnv-v0", "MazeEnv-v0")
 ENV_NAMES = {"MountainCarEnv-v0": "mountain car", "MazeEnv-v0": "maze"}
@@ -61,6 +67,7 @@ class Method:
 
     label: str
     paper_name: str
+    key: str  # the method of experiments/paper.yml
     algo: str
     overrides: dict[str, Any]
     paper_episodes: dict[str, float]
@@ -69,10 +76,11 @@ class Method:
 
 # Figs. 9 and 12 (section 4.1 and 4.2 text): episodes until the 40-round average falls to 600 / 1000 steps.
 METHODS = (
-    Method("QLearning", "Q-learning", "qlearning", {}, {"MountainCarEnv-v0": 74, MAZE: 465}),
+    Method("QLearning", "Q-learning", "qlearning", "qlearning", {}, {"MountainCarEnv-v0": 74, MAZE: 465}),
     Method(
         "ERQLearning (time)",
         "Q-learning + ER by time",
+        "erqlearning-time",
         "erqlearning",
         {"replacement": "time"},
         {"MountainCarEnv-v0": 49, MAZE: 54},
@@ -80,21 +88,23 @@ METHODS = (
     Method(
         "ERQLearning (reward)",
         "Q-learning + ER by reward",
+        "erqlearning-reward",
         "erqlearning",
         {"replacement": "reward"},
         {"MountainCarEnv-v0": 58, MAZE: 84},
     ),
-    Method("DynaQ", "Dyna-Q", "dynaq", {}, {"MountainCarEnv-v0": 43, MAZE: 54}),
-    Method("TreeDynaQ", "tree-based Dyna-Q", "treedynaq", {}, {"MountainCarEnv-v0": 19, MAZE: 40}),
-    Method("ERTSQ", "ERTS-Q", "ertsq", {"split_rule": "aom"}, {"MountainCarEnv-v0": 16, MAZE: 25}),
+    Method("DynaQ", "Dyna-Q", "dynaq", "dynaq", {}, {"MountainCarEnv-v0": 43, MAZE: 54}),
+    Method("TreeDynaQ", "tree-based Dyna-Q", "treedynaq", "treedynaq", {}, {"MountainCarEnv-v0": 19, MAZE: 40}),
+    Method("ERTSQ", "ERTS-Q", "ertsq", "ertsq", {"split_rule": "aom"}, {"MountainCarEnv-v0": 16, MAZE: 25}),
     # the paper's future work (section 5), not in its tables: docs/prioritized-sweeping.md
-    Method("PrioritizedERTSQ", "prioritized sweeping on the tree (ours)", "prioritizedertsq", {}, {}),
+    Method("PrioritizedERTSQ", "prioritized sweeping on the tree (ours)", "prioritizedertsq", "prioritizedertsq", {}, {}),
 )
 # Tables II and IV: average leaves at the end of the rounds, episodes until the average falls to 700 / 1000 steps.
 SPLIT_RULES = (
     Method(
         "AOM",
         "average of means (eq. 7)",
+        "ertsq",
         "ertsq",
         {"split_rule": "aom"},
         {"MountainCarEnv-v0": 14, MAZE: 23},
@@ -103,6 +113,7 @@ SPLIT_RULES = (
     Method(
         "MOR",
         "mean of range (eq. 19)",
+        "ertsq-mor",
         "ertsq",
         {"split_rule": "mor"},
         {"MountainCarEnv-v0": 14, MAZE: 24},
@@ -111,6 +122,7 @@ SPLIT_RULES = (
     Method(
         "USS",
         "uniform splitting of samples (eq. 20)",
+        "ertsq-uss",
         "ertsq",
         {"split_rule": "uss"},
         {"MountainCarEnv-v0": 15, MAZE: 24},
@@ -135,19 +147,12 @@ def run_key(env_id: str, method: Method) -> str:
 # ----------------------------------------------------------------------------------------------------- running
 
 
-def _job(job: tuple[str, Any]) -> tuple[Any, float]:
-    """Worker entry point: ("round", RoundJob) or ("partition", (split_rule, seed, episodes)); returns (result, s)."""
-    kind, payload = job
-    start = time.perf_counter()
-    result = run_round_job(payload) if kind == "round" else _partition_round(*payload)
-    return result, time.perf_counter() - start
-
-
 def _partition_round(split_rule: str, seed: int, episodes: int) -> dict[str, Any]:
     """One maze round of ERTS-Q with ``split_rule``; its tree's leaf boxes (Fig. 11)."""
     settings = paper_hyperparams("ertsq", MAZE, {"split_rule": split_rule})
     model = ERTSQ(MAZE, seed=seed, **settings)
     recorder = EpisodeRecorder(max_episodes=episodes)
+    start = time.perf_counter()
     model.learn(episodes * PAPER_PROTOCOL[MAZE].max_episode_steps, callback=recorder, log_interval=None)
     tree = model.tree_model
     return {
@@ -157,79 +162,81 @@ def _partition_round(split_rule: str, seed: int, episodes: int) -> dict[str, Any
         "n_leaves": int(tree.n_leaves),
         "depth": int(tree.depth),
         "boxes": tree.partition_2d().tolist(),
+        "compute_seconds": time.perf_counter() - start,
     }
 
 
-def planned_runs(parts: list[str], envs: list[str]) -> dict[str, tuple[str, Method]]:
-    """The distinct runs the parts need, longest first (the maze, Q-learning first) so the pool balances."""
-    runs: dict[str, tuple[str, Method]] = {}
-    for env_id in sorted(envs, key=lambda e: e != MAZE):
-        rows = (METHODS if "methods" in parts else ()) + (SPLIT_RULES if "split-rules" in parts else ())
-        for method in rows:
-            runs.setdefault(run_key(env_id, method), (env_id, method))
-    return runs
+def _partition_job(job: tuple[str, int, int]) -> dict[str, Any]:
+    return _partition_round(*job)
 
 
-def run_all(args: argparse.Namespace, parts: list[str], envs: list[str]) -> dict[str, Any]:
-    """Run every round and partition the parts need in one pool; the raw results as a JSON-ready dict."""
-    runs = planned_runs(parts, envs)
+def planned_methods(parts: list[str]) -> dict[str, Method]:
+    """The spec's methods the parts need (ERTS-Q's row of the split rules is its AOM run)."""
+    rows = (METHODS if "methods" in parts else ()) + (SPLIT_RULES if "split-rules" in parts else ())
+    return {method.key: method for method in rows}
+
+
+def paper_spec(args: argparse.Namespace, parts: list[str], envs: list[str]) -> ExperimentSpec:
+    """experiments/paper.yml narrowed to the parts' methods, the envs and the first --rounds seeds (episodes scaled)."""
+    text = PAPER_SPEC.read_text()
+    content = yaml.safe_load(text)
     episodes = {env_id: episodes_for(env_id, args) for env_id in envs}
-    jobs: list[tuple[str, Any]] = []
-    owners: list[str] = []
-    for key, (env_id, method) in runs.items():
-        settings = paper_hyperparams(method.algo, env_id, method.overrides)
-        for k in range(args.rounds):
-            jobs.append(
-                (
-                    "round",
-                    (method.algo, env_id, settings, episodes[env_id], args.seed + k, PAPER_PROTOCOL[env_id].max_episode_steps),
-                )
-            )
-            owners.append(key)
-    if "partitions" in parts:
-        for rule in SPLIT_RULES:
-            jobs.append(("partition", (rule.overrides["split_rule"], args.seed, episodes_for(MAZE, args))))
-            owners.append(f"partition {rule.label}")
-    remaining = Counter(owners)
+    if any(episodes[env_id] != content["envs"][env_id]["episodes"] for env_id in envs):
+        # other budgets are another experiment: its spec (as the folder keeps it) says so
+        for env_id, count in episodes.items():
+            content["envs"][env_id]["episodes"] = count
+        content["name"] = f"{content['name']}-episodes-{'-'.join(map(str, episodes.values()))}"
+        text = yaml.safe_dump(content, sort_keys=False, allow_unicode=True)
+    spec = parse_spec(text, str(PAPER_SPEC))
+    if args.rounds > len(spec.seeds):
+        raise SystemExit(f"--rounds: {PAPER_SPEC.name} has {len(spec.seeds)} seeds; at most that many rounds")
+    return spec.narrowed(list(planned_methods(parts)), envs, args.rounds)
+
+
+def run_all(args: argparse.Namespace, parts: list[str], envs: list[str], records: Path) -> dict[str, Any]:
+    """The parts' rounds through the experiment engine (records in ``records``, resumed), the partitions after;
+    the raw results as a JSON-ready dict."""
+    methods = planned_methods(parts)
     started = time.perf_counter()
-
-    def report(index: int, outcome: tuple[Any, float]) -> None:
-        remaining[owners[index]] -= 1
-        if remaining[owners[index]] == 0:
-            print(f"[{time.perf_counter() - started:7.1f} s] done: {owners[index]}", flush=True)
-
-    outcomes = parallel_map(_job, jobs, args.workers, on_result=report)
-    wall = time.perf_counter() - started
     raw: dict[str, Any] = {
         "format": FORMAT_VERSION,
         "parts": parts,
         "envs": envs,
         "rounds": args.rounds,
-        "episodes": episodes,
-        "seed": args.seed,
+        "episodes": {env_id: episodes_for(env_id, args) for env_id in envs},
+        "seed": 0,
         "workers": args.workers,
         "quick": args.quick,
         "command": command_line(),
-        "wall_seconds": wall,
+        "records": str(records),
         "machine": machine(),
         "runs": {},
         "partitions": {},
     }
-    for key, (env_id, method) in runs.items():
-        mine = [outcome for outcome, owner in zip(outcomes, owners, strict=True) if owner == key]
-        extras = [result.extra for result, _ in mine]
-        raw["runs"][key] = {
-            "env": env_id,
-            "algo": ALGORITHMS[method.algo].__name__,
-            "settings": paper_hyperparams(method.algo, env_id, method.overrides),
-            "seeds": [args.seed + k for k in range(args.rounds)],
-            "compute_seconds": sum(seconds for _, seconds in mine),
-            "lengths": [result.lengths.astype(int).tolist() for result, _ in mine],
-            "extra": {name: [extra[name] for extra in extras] for name in (extras[0] if extras else {})},
-        }
-    for (result, seconds), owner in zip(outcomes, owners, strict=True):
-        if owner.startswith("partition "):
-            raw["partitions"][result["split_rule"]] = result | {"compute_seconds": seconds}
+    if methods:
+        spec = paper_spec(args, parts, envs)
+        run_experiment(spec, records, workers=args.workers)
+        recorded = read_records(records)
+        raw["seed"] = spec.seeds[0]
+        for env_id in envs:
+            for key, method in methods.items():
+                mine = [recorded[f"{env_id}/{key}/{seed}"] for seed in spec.seeds]
+                raw["runs"][run_key(env_id, method)] = {
+                    "env": env_id,
+                    "algo": ALGORITHMS[method.algo].__name__,
+                    "method": key,
+                    "settings": mine[0]["definition"]["settings"],
+                    "seeds": list(spec.seeds),
+                    "compute_seconds": sum(r["timings"]["learn_seconds"] for r in mine),
+                    "lengths": [r["lengths"] for r in mine],
+                    "extra": {"n_leaves": [r["extra"].get("n_leaves") for r in mine]},
+                    "commits": sorted({str(r["provenance"].get("commit"))[:12] for r in mine}),
+                }
+    if "partitions" in parts:
+        jobs = [(rule.overrides["split_rule"], raw["seed"], episodes_for(MAZE, args)) for rule in SPLIT_RULES]
+        for result in parallel_map(_partition_job, jobs, args.workers):
+            raw["partitions"][result["split_rule"]] = result
+    raw["wall_seconds"] = time.perf_counter() - started
     return raw
 
 
@@ -477,6 +484,8 @@ def render_markdown(raw: dict[str, Any], discussion: str | None) -> str:
         f"| rounds | {raw['rounds']} (the paper: 40); round k of every method uses seed {raw['seed']} + k |",
         f"| episodes per round | {episodes} (the paper: mountain car 200, maze 500) |",
         f"| parts | {', '.join(raw['parts'])} |",
+        f"| records | one per round, by the experiment engine: `{_shown_path(raw.get('records', ''))}`; every "
+        "comparison paired on the same seeds: [the engine's report](reports/paper.md) |",
         f"| wall time | {raw['wall_seconds']:.0f} s ({raw['wall_seconds'] / 60:.1f} min) with {raw['workers']} "
         "worker processes |",
         f"| machine | {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), {m['os']} |",
@@ -508,6 +517,13 @@ def render_markdown(raw: dict[str, Any], discussion: str | None) -> str:
         "",
     ]
     return "\n".join(out)
+
+
+def _shown_path(path: str) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(ROOT))
+    except ValueError:
+        return path
 
 
 def methods_section(raw: dict[str, Any]) -> list[str]:
@@ -586,7 +602,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=2, help="processes running rounds in parallel")
     parser.add_argument("--only", nargs="+", choices=PARTS, default=list(PARTS), help="the parts to run")
     parser.add_argument("--envs", nargs="+", choices=ENVS, default=list(ENVS), help="the envs to run")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first round")
+    parser.add_argument(
+        "--records",
+        type=Path,
+        default=None,
+        help="the experiment folder of the rounds' records (default experiments/results/paper, resumed; with --quick "
+        "a temporary folder)",
+    )
     parser.add_argument(
         "--output-dir",
         type=Path,
@@ -625,8 +647,11 @@ def main(argv: list[str] | None = None) -> int:
         if "partitions" not in raw["parts"]:
             raw["partitions"] = {}
     else:
-        raw = run_all(args, parts, [e for e in ENVS if e in args.envs])
+        records = args.records or (Path(tempfile.mkdtemp(prefix="paper_records_")) if args.quick else PAPER_RECORDS)
+        raw = run_all(args, parts, [e for e in ENVS if e in args.envs], records)
         (output_dir / "results.json").write_text(json.dumps(raw, separators=(",", ":")) + "\n")
+        if raw["runs"]:
+            report_experiment(records, output_dir / "reports" / "paper.md")
     markdown = render(raw, output_dir)
     print(f"wall time {raw['wall_seconds']:.1f} s; wrote {markdown} and {output_dir / 'img'}", flush=True)
     return 0

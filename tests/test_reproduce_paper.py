@@ -14,7 +14,8 @@ SPLIT_ROWS = ["AOM", "MOR", "USS"]
 
 
 def test_quick_run_writes_every_row(tmp_path: Path) -> None:
-    """`reproduce_paper.py --quick --output-dir X` writes results.json, results.md with every row, and the figures."""
+    """`reproduce_paper.py --quick --output-dir X` writes results.json, results.md with every row, the figures and the
+    engine's paired report."""
     result = subprocess.run(
         [sys.executable, str(SCRIPT), "--quick", "--output-dir", str(tmp_path)],
         cwd=tmp_path,
@@ -39,6 +40,9 @@ def test_quick_run_writes_every_row(tmp_path: Path) -> None:
         assert sum(row.startswith(f"| {label}: ") for row in rows) == 2, label  # Tables II and IV
     for name in ("fig9_mountain_car.png", "fig12_maze.png", "fig11_partitions.png"):
         assert (tmp_path / "img" / name).stat().st_size > 0, name
+    # the rounds are the experiment engine's records, and its paired report is written beside the page
+    paired = (tmp_path / "reports" / "paper.md").read_text()
+    assert "paired against `ertsq`" in paired and "(reports/paper.md)" in text
     # the tables re-render from the JSON alone, and a hand-written discussion survives the rewrite
     (tmp_path / "results.md").write_text(text.replace("(Not written yet", "Hand-written. (Not written yet"))
     rerender = subprocess.run(

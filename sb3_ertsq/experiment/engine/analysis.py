@@ -333,8 +333,9 @@ def report_experiment(
     allow_tuning_seeds: bool = False,
     plots: bool = True,
 ) -> Path:
-    """Write ``report.md``, ``report.json`` and ``img/*.png`` of the experiment in ``folder`` (into ``output``,
-    default the folder); the report's path."""
+    """Write ``report.md``, ``report.json`` and ``img/*.png`` of the experiment in ``folder`` into ``output`` (a
+    folder, default ``folder``), or, when ``output`` ends in ``.md``, that page with its ``.json`` and ``img/``
+    beside it; the page's path."""
     folder = Path(folder)
     spec_file = folder / SPEC_FILE
     if not spec_file.exists():
@@ -357,7 +358,10 @@ def report_experiment(
             if method != reference and reference in complete:
                 numbers["probability_of_improvement"] = probability_of_improvement(by_env, complete[reference])
             aggregates[method] = numbers
-    target = Path(output) if output is not None else folder
+    # a folder (report.md, report.json, img/ in it) or a page's path (PAGE.md, PAGE.json and img/ beside it)
+    page = Path(output) if output is not None and Path(output).suffix == ".md" else None
+    target = page.parent if page is not None else Path(output) if output is not None else folder
+    page = page if page is not None else target / REPORT_FILE
     target.mkdir(parents=True, exist_ok=True)
     images: dict[str, str] = {}
     if plots:
@@ -375,7 +379,7 @@ def report_experiment(
             images["profile"] = plot_profiles(scores, target / "img" / f"{spec.name}_profiles.png")
         images = {key: str(Path(path).relative_to(target)) for key, path in images.items()}
     text = render(spec, envs, summaries, comparisons, aggregates, reference, images)
-    (target / REPORT_FILE).write_text(text + "\n")
+    page.write_text(text + "\n")
     numbers_out = {
         "experiment": spec.name,
         "reference": reference,
@@ -401,8 +405,9 @@ def report_experiment(
         },
         "across_envs": aggregates,
     }
-    (target / NUMBERS_FILE).write_text(json.dumps(numbers_out, indent=1, default=float) + "\n")
-    return target / REPORT_FILE
+    numbers_file = target / NUMBERS_FILE if page.name == REPORT_FILE else page.with_suffix(".json")
+    numbers_file.write_text(json.dumps(numbers_out, indent=1, default=float) + "\n")
+    return page
 
 
 __all__ = ["Comparison", "EnvRecords", "collect", "compare", "first_crossing", "report_experiment", "summarize"]
