@@ -230,7 +230,7 @@ def run_all(args: argparse.Namespace, parts: list[str], envs: list[str], records
                     "compute_seconds": sum(r["timings"]["learn_seconds"] for r in mine),
                     "lengths": [r["lengths"] for r in mine],
                     "extra": {"n_leaves": [r["extra"].get("n_leaves") for r in mine]},
-                    "commits": sorted({str(r["provenance"].get("commit"))[:12] for r in mine}),
+                    "commits": sorted({_commit_of(r) for r in mine}),
                 }
     if "partitions" in parts:
         jobs = [(rule.overrides["split_rule"], raw["seed"], episodes_for(MAZE, args)) for rule in SPLIT_RULES]
@@ -486,11 +486,13 @@ def render_markdown(raw: dict[str, Any], discussion: str | None) -> str:
         f"| parts | {', '.join(raw['parts'])} |",
         f"| records | one per round, by the experiment engine: `{_shown_path(raw.get('records', ''))}`; every "
         "comparison paired on the same seeds: [the engine's report](reports/paper.md) |",
-        f"| wall time | {raw['wall_seconds']:.0f} s ({raw['wall_seconds'] / 60:.1f} min) with {raw['workers']} "
-        "worker processes |",
+        f"| rounds' code | commit {', '.join(_record_commits(raw)) or '–'} (the records'; `git status` clean when "
+        "they ran unless marked) |",
+        f"| compute | {_compute_seconds(raw):,.0f} s of learning summed over the rounds (their records); this "
+        f"invocation {raw['wall_seconds']:.0f} s with {raw['workers']} worker process{'es' * (raw['workers'] > 1)} |",
         f"| machine | {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), {m['os']} |",
         f"| software | Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, sb3_ertsq {m['sb3_ertsq']} "
-        f"(commit {m['commit']}) |",
+        f"(this page rendered at commit {m['commit']}) |",
         f"| date | {m['date']} |",
         "",
         "Settings: `sb3_ertsq/hyperparams/<algo>.yml` (Tables I and III; the grid of discrete(·) is 40 × 40 for the "
@@ -517,6 +519,20 @@ def render_markdown(raw: dict[str, Any], discussion: str | None) -> str:
         "",
     ]
     return "\n".join(out)
+
+
+def _commit_of(record: dict[str, Any]) -> str:
+    provenance = record["provenance"]
+    dirty = provenance.get("clean") is False
+    return str(provenance.get("commit"))[:7] + (" + uncommitted changes" if dirty else "")
+
+
+def _record_commits(raw: dict[str, Any]) -> list[str]:
+    return sorted({commit for run in raw["runs"].values() for commit in run.get("commits", [])})
+
+
+def _compute_seconds(raw: dict[str, Any]) -> float:
+    return float(sum(run["compute_seconds"] for run in raw["runs"].values()))
 
 
 def _shown_path(path: str) -> str:

@@ -36,6 +36,12 @@ NOT_RUN = {
     "python scripts/reproduce_paper.py": "3-6 minutes; its --quick mode runs in tests/test_reproduce_paper.py",
     "python benchmarks/bench_speed.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
     "python benchmarks/bench_gym_envs.py": "minutes of timing; its --quick mode runs in tests/test_benchmarks.py",
+    "sb3-ertsq experiment run experiments/": "minutes to hours of runs; tests/test_engine.py runs small specs through "
+    "the same command (records, resume, Ctrl-C, a Dask cluster)",
+    "sb3-ertsq experiment report runs/": "tests/test_engine.py reports its runs through the same code",
+    "dask scheduler": "a server that runs until stopped; tests/test_engine.py starts one with two workers",
+    "dask worker": "as dask scheduler",
+    "python scripts/prioritized_diagnosis.py": "a minute of rounds; its --quick mode runs in tests/test_engine.py",
     "python benchmarks/bench_toy_text.py": "minutes of timing, and MushroomRL in a venv of its own; its --quick mode runs "
     "in tests/test_benchmarks.py",
 }

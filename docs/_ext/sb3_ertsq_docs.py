@@ -3,7 +3,8 @@
 - ``{parameter-table} sb3_ertsq.ERTSQ``: one row per constructor parameter, in the signature's order: the paper's
   symbol (and where the paper defines it), the default, and the meaning from the class's ``:param:`` docstring.
   A parameter without a docstring entry is a warning, so the build (run with ``-W``) fails.
-- ``{cli-help} train``: the ``--help`` text of an ``sb3-ertsq`` command, from the parser the command runs.
+- ``{cli-help} train``: the ``--help`` text of an ``sb3-ertsq`` command (``{cli-help} experiment run``: of one
+  of its actions), from the parser the command runs.
 - ``{markdown-class} sb3_ertsq.envs.MazeEnv``: a class whose docstring is Markdown (gymnasium's layout for envs).
 
 Docstrings elsewhere are reST (SB3's ``:param x:``) written for reading as text: ``|δ|`` means an absolute value,
@@ -110,6 +111,7 @@ class ParameterTable(Directive):
 
 class CliHelp(Directive):
     required_arguments = 1
+    optional_arguments = 1  # the action of a command that has them: {cli-help} experiment run
     has_content = False
 
     def run(self) -> list[nodes.Node]:
@@ -122,7 +124,14 @@ class CliHelp(Directive):
         if name not in commands.choices:
             logger.warning(f"cli-help: no command {name!r} (commands: {', '.join(commands.choices)})")
             return []
-        text = commands.choices[name].format_help()
+        command = commands.choices[name]
+        if len(self.arguments) > 1:
+            actions = next(a for a in command._actions if a.dest == "action")
+            if self.arguments[1] not in actions.choices:
+                logger.warning(f"cli-help: {name} has no action {self.arguments[1]!r}")
+                return []
+            command = actions.choices[self.arguments[1]]
+        text = command.format_help()
         block = nodes.literal_block(text, text)
         block["language"] = "text"
         return [block]

@@ -28,6 +28,8 @@ SPEC_FILE = "spec.yml"
 RECORDS_DIR = "records"
 PACK_FILE = "records.jsonl.gz"
 LOG_FILE = "log.txt"
+# mkstemp makes files only their owner may read; a record is as readable as any file the user writes
+FILE_MODE = 0o644
 RECORD_KEYS = ("format", "run", "method", "definition", "definition_hash", "lengths", "returns", "timings")
 
 
@@ -45,6 +47,7 @@ def write_atomically(path: Path, text: str) -> None:
             handle.write(text)
             handle.flush()
             os.fsync(handle.fileno())
+        os.chmod(tmp_name, FILE_MODE)
         os.replace(tmp_name, path)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
@@ -140,6 +143,7 @@ def pack(out: Path) -> tuple[Path, int]:
     try:
         with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0, filename="") as handle:
             handle.write(lines.encode())
+        os.chmod(tmp_name, FILE_MODE)
         os.replace(tmp_name, path)
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
