@@ -3,7 +3,7 @@
 For each env (MountainCar-v0, Acrobot-v1, CartPole-v1) and algorithm, one study of ``--n-trials`` trials: TPE
 (``--n-startup-trials`` random ones first), the median pruner, study seed ``--seed`` (trial k learns from seed
 ``seed * 1_000_003 + k``, so seeds 0..n-1 for study seed 0), each trial learning for SB3 DQN's budget on the env
-(scripts/classic_control.py) and scored by the mean greedy return of ``--n-eval-episodes`` episodes. The grid of
+(experiments/classic-control.yml) and scored by the mean greedy return of ``--n-eval-episodes`` episodes. The grid of
 discrete(·) is searched too (``--search bins=[...]``, per env: a 6-D grid of 20 bins would not fit in memory);
 CartPole-v1's grid bounds are fixed (docs/classic-control.md says why). The best trial of each study becomes the
 env's entry of ``sb3_ertsq/hyperparams/<algo>.yml`` (between ``# begin: tuned <env>`` and ``# end: tuned <env>``),
@@ -11,7 +11,7 @@ and the page gets a table of the studies.
 
     python scripts/tune_classic_control.py                 # 15 studies of 30 trials, 2 at a time (~1 hour on 2 cores)
     python scripts/tune_classic_control.py --quick         # 2 trials of 2,000 steps, QLearning and ERTSQ, one env
-    python scripts/classic_control.py --variants tuned ... # then evaluate the entries on seeds no trial used
+    sb3-ertsq experiment run experiments/classic-control.yml --out DIR   # then evaluate them on seeds no trial used
 
 The studies are journal files under ``runs/tuning/``: rerunning the command resumes them (each stops at
 ``--n-trials`` finished trials).
@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import csv
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,14 +29,23 @@ from typing import Any
 
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from classic_control import ALGOS, DEFAULT_OUTPUT, ENVS
-
 from sb3_ertsq.experiment import ALGORITHMS
 from sb3_ertsq.experiment.protocol import parallel_map
 from sb3_ertsq.experiment.provenance import git_commit, machine
 from sb3_ertsq.experiment.report import update_section
 from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep, trial_seed
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUTPUT = ROOT / "docs" / "classic-control.md"
+# Each env's step budget (where rl-zoo3's tuned SB3 DQN reaches its score) and the grid's fixed settings: CartPole's
+# velocities are unbounded, so its grid spans the termination bounds and velocities of +-3 / +-3.5 (the bounds of
+# experiments/classic-control.yml, where the tuned entries are evaluated on seeds no trial used).
+ENVS: dict[str, dict[str, Any]] = {
+    "MountainCar-v0": {"budget": 120_000, "grid": {}},
+    "Acrobot-v1": {"budget": 100_000, "grid": {}},
+    "CartPole-v1": {"budget": 50_000, "grid": {"bounds": ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5])}},
+}
+ALGOS = ("qlearning", "erqlearning", "dynaq", "treedynaq", "ertsq")
 
 ROOT = Path(__file__).resolve().parents[1]
 HYPERPARAMS = ROOT / "sb3_ertsq" / "hyperparams"

@@ -66,6 +66,16 @@ def test_the_shipped_specs_parse_and_use_the_cli_names() -> None:
     assert len(classic.seeds) >= 20 and not set(classic.seeds) & set(classic.tuning_seeds)
 
 
+@pytest.mark.parametrize("name", ["classic-control", "classic-control-variants"])
+def test_every_method_of_the_classic_control_specs_builds_on_its_envs(name: str) -> None:
+    """A renamed parameter or a bad YAML entry fails here, not an hour into a run."""
+    from sb3_ertsq.experiment.engine.execute import make_model
+
+    for run in load_spec(ROOT / "experiments" / f"{name}.yml").narrowed(n_seeds=1).runs():
+        model = make_model(run)
+        model.env.close()
+
+
 def test_settings_layer_the_source_the_env_the_method_and_its_env_overrides() -> None:
     spec = parse_spec(TINY)
     cartpole, car = spec.envs["CartPole-v1"], spec.envs["MountainCarEnv-v0"]

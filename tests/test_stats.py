@@ -103,3 +103,24 @@ def test_probability_of_improvement_counts_wins_and_half_ties_per_env():
 def test_the_performance_profile_falls_from_every_run_to_none():
     profile = performance_profile({"a": [0.1, 0.5], "b": [0.9]}, [-np.inf, 0.2, 0.6, np.inf])
     np.testing.assert_allclose(profile, [1.0, 2 / 3, 1 / 3, 0.0])
+
+
+def _mean_of_means(batch: np.ndarray) -> np.ndarray:
+    return batch.mean(axis=(1, 2))
+
+
+def test_a_pooled_statistic_is_compared_on_jointly_resampled_seeds() -> None:
+    from sb3_ertsq.experiment.stats import paired_statistic_difference
+
+    rng = np.random.default_rng(3)
+    base = rng.normal(100, 30, size=(12, 8))  # seeds x episodes: the seed's spread is shared by both methods
+    shifted = paired_statistic_difference(base - 5.0, base, _mean_of_means)
+    assert shifted.mean == pytest.approx(-5.0) and shifted.low == pytest.approx(-5.0) and shifted.high == pytest.approx(-5.0)
+    assert shifted.p_value < 0.01 and shifted.better == -1 and shifted.n == 12
+    same = paired_statistic_difference(base, base, _mean_of_means)
+    assert same.mean == 0.0 and same.p_value == 1.0
+    other = base + rng.normal(0, 1, size=base.shape)
+    forward, backward = (paired_statistic_difference(a, b, _mean_of_means) for a, b in ((other, base), (base, other)))
+    assert forward.mean == pytest.approx(-backward.mean) and forward.p_value == pytest.approx(backward.p_value)
+    with pytest.raises(ValueError, match="same shape"):
+        paired_statistic_difference(base, base[:5], _mean_of_means)

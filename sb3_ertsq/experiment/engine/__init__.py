@@ -7,6 +7,8 @@ processes or a Dask cluster, and reports with paired statistics.
 - :mod:`~sb3_ertsq.experiment.engine.backends`: local processes or Dask;
 - :mod:`~sb3_ertsq.experiment.engine.runner`: ``sb3-ertsq experiment run``, resuming (:func:`run_experiment`);
 - :mod:`~sb3_ertsq.experiment.engine.metrics`: the per-run and pooled metrics;
+- :mod:`~sb3_ertsq.experiment.engine.results`: one env's records paired by seed, one row of a paired table;
+- :mod:`~sb3_ertsq.experiment.engine.figures`: the report's plots;
 - :mod:`~sb3_ertsq.experiment.engine.analysis`: ``sb3-ertsq experiment report`` (:func:`report_experiment`).
 """
 

@@ -16,7 +16,6 @@ overstates it), unless ``allow_tuning_seeds``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from sb3_ertsq.experiment.engine.metrics import Metric, first_crossing, first_crossing_batch, metrics_for
 from sb3_ertsq.experiment.engine.records import SPEC_FILE, finished_runs, read_records
+from sb3_ertsq.experiment.engine.results import Comparison, EnvRecords
 from sb3_ertsq.experiment.engine.spec import EnvPlan, ExperimentSpec, parse_spec
 from sb3_ertsq.experiment.protocol import bootstrap_episodes_to_threshold, paired_interval
 from sb3_ertsq.experiment.registry import ExperimentError
@@ -40,19 +40,6 @@ LEVEL = 0.05
 REPORT_FILE = "report.md"
 NUMBERS_FILE = "report.json"
 FIRST_CROSSING = "first_crossing"
-
-
-@dataclass
-class EnvRecords:
-    """One env's records, method by method, on the seeds every method has (in the spec's seed order)."""
-
-    env: EnvPlan
-    seeds: list[int]
-    by_method: dict[str, list[dict[str, Any]]]
-    missing: dict[str, list[int]]
-
-    def lengths(self, method: str) -> np.ndarray:
-        return np.asarray([record["lengths"] for record in self.by_method[method]], dtype=np.float64)
 
 
 def collect(spec: ExperimentSpec, folder: Path, allow_tuning_seeds: bool = False) -> dict[str, EnvRecords]:
@@ -106,17 +93,6 @@ def summarize(spec: ExperimentSpec, env_records: EnvRecords) -> dict[str, dict[s
         row["leaves"] = float(np.mean(leaves)) if leaves else None
         out[method] = row
     return out
-
-
-@dataclass(frozen=True)
-class Comparison:
-    """One row of a paired table: ``method`` - the reference on one metric, and the verdict."""
-
-    method: str
-    difference: PairedDifference
-    holm_p: float
-    verdict: str
-    wins: int | None  # seeds on which the method is better than the reference (None for a pooled statistic)
 
 
 def _verdict(difference: PairedDifference, holm_p: float, higher_is_better: bool) -> str:

@@ -5,15 +5,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from sb3_ertsq.experiment.engine.results import Comparison, EnvRecords
 from sb3_ertsq.experiment.engine.spec import ExperimentSpec
 from sb3_ertsq.experiment.stats import performance_profile
-
-if TYPE_CHECKING:
-    from sb3_ertsq.experiment.engine.analysis import Comparison, EnvRecords
 
 
 def _pyplot() -> Any:
@@ -41,6 +39,17 @@ def _band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, 1.96 * values.std(axis=0, ddof=1) / np.sqrt(values.shape[0])
 
 
+def _running_mean(rows: np.ndarray, window: int) -> np.ndarray:
+    """Each row's trailing mean over ``window`` episodes (shorter at the start)."""
+    if window <= 1:
+        return rows
+    sums = np.cumsum(rows, axis=1)
+    out = sums.copy()
+    out[:, window:] = sums[:, window:] - sums[:, :-window]
+    counts = np.minimum(np.arange(1, rows.shape[1] + 1), window)
+    return out / counts
+
+
 def plot_curves(spec: ExperimentSpec, env_records: EnvRecords, reference: str, path: Path) -> str:
     """Left: each method's mean episode length per episode (log scale, 95% band). Right: each method's per-episode
     difference from ``reference`` on the same seeds (mean over seeds, 95% band): below 0 is fewer steps."""
@@ -48,6 +57,7 @@ def plot_curves(spec: ExperimentSpec, env_records: EnvRecords, reference: str, p
     env = env_records.env
     fig, (curves, paired) = plt.subplots(1, 2, figsize=(13, 4.8), dpi=110)
     base = env_records.lengths(reference) if reference in env_records.by_method else None
+    window = max(1, len(env_records.by_method[reference][0]["lengths"]) // 40) if base is not None else 1
     for method in env_records.by_method:
         lengths = env_records.lengths(method)
         episodes = np.arange(1, lengths.shape[1] + 1)
@@ -55,7 +65,7 @@ def plot_curves(spec: ExperimentSpec, env_records: EnvRecords, reference: str, p
         line = curves.plot(episodes, mean, lw=1.2, label=method)[0]
         curves.fill_between(episodes, np.maximum(mean - half, 1.0), mean + half, color=line.get_color(), alpha=0.15, lw=0)
         if base is not None and method != reference:
-            diff_mean, diff_half = _band(lengths - base)
+            diff_mean, diff_half = _band(_running_mean(lengths - base, window))
             paired.plot(episodes, diff_mean, lw=1.1, color=line.get_color(), label=method)
             paired.fill_between(
                 episodes, diff_mean - diff_half, diff_mean + diff_half, color=line.get_color(), alpha=0.15, lw=0
@@ -69,7 +79,7 @@ def plot_curves(spec: ExperimentSpec, env_records: EnvRecords, reference: str, p
     curves.grid(alpha=0.3)
     paired.axhline(0, color="k", lw=0.8)
     paired.set_xlabel("episode")
-    paired.set_ylabel(f"steps per episode, method - {reference} (same seeds)")
+    paired.set_ylabel(f"method - {reference}, same seeds (running mean of {window} episodes)")
     paired.set_yscale("symlog", linthresh=10)
     paired.grid(alpha=0.3)
     fig.suptitle(f"{spec.name}: {env.env_id}")
