@@ -18,6 +18,7 @@ import pytest
 from sb3_ertsq.experiment.engine import load_spec, pack, parse_spec, read_records, run_experiment
 from sb3_ertsq.experiment.engine.analysis import collect, compare, report_experiment
 from sb3_ertsq.experiment.engine.execute import execute_run
+from sb3_ertsq.experiment.engine.spec import hash_definition
 from sb3_ertsq.experiment.registry import ExperimentError
 from sb3_ertsq.experiment.stats import paired_difference
 
@@ -169,6 +170,17 @@ def test_a_record_of_other_settings_or_a_damaged_one_is_refused_naming_the_file(
     with pytest.raises(ExperimentError, match=r"qlearning/0.json holds run .* other settings .*gamma: None -> 0.5"):
         run_experiment(changed.narrowed(["qlearning"], ["MountainCarEnv-v0"], 1), out, log=quiet)
     record = out / "records" / "MountainCarEnv-v0" / "qlearning" / "0.json"
+    # a record made when a constructor default was another is another run, though the spec's settings are the same
+    made_before = json.loads(record.read_text())
+    made_before["definition"]["defaults"]["initial_q_value"] = 1.0
+    made_before["definition_hash"] = hash_definition(made_before["definition"])
+    record.write_text(json.dumps(made_before))
+    with pytest.raises(ExperimentError, match=r"other settings .*defaults initial_q_value: 1\.0 -> 0\.0"):
+        run_experiment(spec, out, log=quiet)
+    made_before["definition"]["seed"] = 5  # a definition that its hash does not match
+    record.write_text(json.dumps(made_before))
+    with pytest.raises(ExperimentError, match=r"0\.json is damaged: its run's definition does not match"):
+        run_experiment(spec, out, log=quiet)
     record.write_text(record.read_text()[:50])
     with pytest.raises(ExperimentError, match=r"0\.json is damaged"):
         run_experiment(spec, out, log=quiet)

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_ertsq.experiment.engine.execute import RECORD_FORMAT
-from sb3_ertsq.experiment.engine.spec import ExperimentSpec, Run
+from sb3_ertsq.experiment.engine.spec import ExperimentSpec, Run, hash_definition
 from sb3_ertsq.experiment.registry import ExperimentError
 
 SPEC_FILE = "spec.yml"
@@ -65,6 +65,8 @@ def _checked(record: Any, where: str) -> dict[str, Any]:
         raise ExperimentError(f"{where} is not a run record (it needs the keys {', '.join(RECORD_KEYS)})")
     if record["format"] != RECORD_FORMAT:
         raise ExperimentError(f"{where}: a record of format {record['format']!r}; this version reads {RECORD_FORMAT}")
+    if not isinstance(record["definition"], dict) or hash_definition(record["definition"]) != record["definition_hash"]:
+        raise ExperimentError(f"{where} is damaged: its run's definition does not match the hash it was written with")
     return record
 
 
@@ -126,11 +128,15 @@ def _difference(recorded: dict[str, Any], run: Run) -> str:
     now = json.loads(json.dumps(run.definition(), default=repr))
     keys = sorted(set(recorded) | set(now))
     changed = [key for key in keys if recorded.get(key) != now.get(key)]
-    if "settings" in changed:
-        a, b = recorded.get("settings", {}), now["settings"]
-        names = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-        return "settings " + ", ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in names)
-    return ", ".join(changed) or "unknown"
+    parts = []
+    for key in changed:
+        if key in ("settings", "defaults"):
+            a, b = recorded.get(key) or {}, now.get(key) or {}
+            names = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+            parts.append(f"{key} " + ", ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in names))
+        else:
+            parts.append(key)
+    return "; ".join(parts) or "unknown"
 
 
 def pack(out: Path) -> tuple[Path, int]:

@@ -22,7 +22,9 @@ env's ``settings``, then the method's ``overrides``, then its ``env_overrides`` 
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
+import inspect
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,7 +35,7 @@ import yaml
 
 from sb3_ertsq.core.validation import shown
 from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
-from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, default_hyperparams_file, load_hyperparams, read_yaml
+from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, RESERVED, default_hyperparams_file, load_hyperparams, read_yaml
 from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 
 # SB3's DQN with rl-zoo3's tuned settings (sb3_ertsq.experiment.baselines), run as a reference beside ours.
@@ -128,6 +130,27 @@ class MethodPlan:
         return {**base, **copy.deepcopy(extra), **copy.deepcopy(self.overrides), **self.env_overrides.get(env.env_id, {})}
 
 
+@functools.cache
+def _signature_defaults(algo: str) -> dict[str, Any]:
+    if algo == DQN:
+        from stable_baselines3 import DQN as SB3DQN
+
+        cls: type = SB3DQN
+    else:
+        cls = ALGORITHMS[algo]
+    return {
+        name: parameter.default
+        for name, parameter in inspect.signature(cls).parameters.items()
+        if name not in RESERVED and parameter.default is not inspect.Parameter.empty
+    }
+
+
+def constructor_defaults(algo: str, settings: Mapping[str, Any]) -> dict[str, Any]:
+    """The defaults of ``algo``'s constructor arguments that ``settings`` does not set, JSON-ready (others as repr)."""
+    found = {name: value for name, value in _signature_defaults(algo).items() if name not in settings}
+    return json.loads(json.dumps(found, sort_keys=True, default=repr))
+
+
 @dataclass(frozen=True)
 class Run:
     """One (method, env, seed) of a spec, with everything a worker needs to run it and nothing else."""
@@ -150,13 +173,20 @@ class Run:
             "env": env.env_id,
             "seed": self.seed,
             "settings": self.settings,
+            # the constructor's defaults of what the settings leave out: a changed default is another run
+            "defaults": constructor_defaults(self.algo, self.settings),
             "budget": {"episodes": env.episodes, "steps": env.steps, "max_episode_steps": env.max_episode_steps},
             "evaluation_episodes": env.evaluation_episodes,
         }
 
     def definition_hash(self) -> str:
-        text = json.dumps(self.definition(), sort_keys=True, default=repr)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return hash_definition(self.definition())
+
+
+def hash_definition(definition: Mapping[str, Any]) -> str:
+    """The hash a record keeps of its run's definition (JSON with sorted keys, SHA-256, 16 hex digits)."""
+    text = json.dumps(definition, sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
