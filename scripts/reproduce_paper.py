@@ -225,7 +225,7 @@ def run_all(args: argparse.Namespace, parts: list[str], envs: list[str], records
                     "env": env_id,
                     "algo": ALGORITHMS[method.algo].__name__,
                     "method": key,
-                    "settings": mine[0]["definition"]["settings"],
+                    "settings": mine[0]["settings"],
                     "seeds": list(spec.seeds),
                     "compute_seconds": sum(r["timings"]["learn_seconds"] for r in mine),
                     "lengths": [r["lengths"] for r in mine],

@@ -167,15 +167,15 @@ def test_a_record_of_other_settings_or_a_damaged_one_is_refused_naming_the_file(
     changed = parse_spec(
         TINY.replace("hyperparams: defaults, label: Q-learning", "hyperparams: defaults, overrides: {gamma: 0.5}")
     )
-    with pytest.raises(ExperimentError, match=r"qlearning/0.json holds run .* other settings .*gamma: None -> 0.5"):
+    with pytest.raises(ExperimentError, match=r"qlearning/0.json holds run .* other settings .*gamma: 0.99 -> 0.5"):
         run_experiment(changed.narrowed(["qlearning"], ["MountainCarEnv-v0"], 1), out, log=quiet)
     record = out / "records" / "MountainCarEnv-v0" / "qlearning" / "0.json"
     # a record made when a constructor default was another is another run, though the spec's settings are the same
     made_before = json.loads(record.read_text())
-    made_before["definition"]["defaults"]["initial_q_value"] = 1.0
+    made_before["definition"]["arguments"]["initial_q_value"] = 1.0
     made_before["definition_hash"] = hash_definition(made_before["definition"])
     record.write_text(json.dumps(made_before))
-    with pytest.raises(ExperimentError, match=r"other settings .*defaults initial_q_value: 1\.0 -> 0\.0"):
+    with pytest.raises(ExperimentError, match=r"other settings .*arguments initial_q_value: 1\.0 -> 0\.0"):
         run_experiment(spec, out, log=quiet)
     made_before["definition"]["seed"] = 5  # a definition that its hash does not match
     record.write_text(json.dumps(made_before))

@@ -105,6 +105,7 @@ def execute_run(run: Run) -> dict[str, Any]:
         "format": RECORD_FORMAT,
         "run": run.run_id,
         "method": run.method,
+        "settings": run.settings,
         "definition": run.definition(),
         "definition_hash": run.definition_hash(),
         "lengths": [int(v) for v in lengths],

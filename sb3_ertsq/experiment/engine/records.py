@@ -130,7 +130,7 @@ def _difference(recorded: dict[str, Any], run: Run) -> str:
     changed = [key for key in keys if recorded.get(key) != now.get(key)]
     parts = []
     for key in changed:
-        if key in ("settings", "defaults"):
+        if key == "arguments":
             a, b = recorded.get(key) or {}, now.get(key) or {}
             names = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             parts.append(f"{key} " + ", ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in names))

@@ -145,10 +145,9 @@ def _signature_defaults(algo: str) -> dict[str, Any]:
     }
 
 
-def constructor_defaults(algo: str, settings: Mapping[str, Any]) -> dict[str, Any]:
-    """The defaults of ``algo``'s constructor arguments that ``settings`` does not set, JSON-ready (others as repr)."""
-    found = {name: value for name, value in _signature_defaults(algo).items() if name not in settings}
-    return json.loads(json.dumps(found, sort_keys=True, default=repr))
+def constructor_arguments(algo: str, settings: Mapping[str, Any]) -> dict[str, Any]:
+    """``algo``'s constructor defaults updated by ``settings``, JSON-ready (what JSON cannot hold, as its repr)."""
+    return json.loads(json.dumps({**_signature_defaults(algo), **settings}, sort_keys=True, default=repr))
 
 
 @dataclass(frozen=True)
@@ -172,9 +171,9 @@ class Run:
             "algo": self.algo,
             "env": env.env_id,
             "seed": self.seed,
-            "settings": self.settings,
-            # the constructor's defaults of what the settings leave out: a changed default is another run
-            "defaults": constructor_defaults(self.algo, self.settings),
+            # every constructor argument, the settings over the constructor's defaults: a changed default is
+            # another run, and a setting given that equals the default is the same run
+            "arguments": constructor_arguments(self.algo, self.settings),
             "budget": {"episodes": env.episodes, "steps": env.steps, "max_episode_steps": env.max_episode_steps},
             "evaluation_episodes": env.evaluation_episodes,
         }
