@@ -40,7 +40,7 @@ methods:
     {algo: ertsq, hyperparams: defaults, overrides: {delta_q_scale: relative}, label: "|ΔQ| relative in eq. 13"}
   ertsq-planning-0: {algo: ertsq, hyperparams: defaults, overrides: {planning_steps: 0}, label: "T = 0"}
   ertsq-planning-2: {algo: ertsq, hyperparams: defaults, overrides: {planning_steps: 2}, label: "T = 2"}
-  ertsq-predicted:
-    {algo: ertsq, hyperparams: defaults, overrides: {delta_q: predicted}, label: "ΔQ predicted by the tree (docs/study.md)"}
+  ertsq-latest:
+    {algo: ertsq, hyperparams: defaults, overrides: {delta_q: latest}, label: "ΔQ latest, the default before docs/study.md"}
 reference: ertsq-defaults
 final_episodes: 20

@@ -16,7 +16,7 @@ from sb3_ertsq.core.rng import seed_state
 from sb3_ertsq.models.state_memory import state_memory_draw
 from sb3_ertsq.models.tree.layout import PLAN_COUNT, PLAN_COUNT_A
 from sb3_ertsq.planning.action_selection import select_action
-from sb3_ertsq.planning.tree_planning import planning_update
+from sb3_ertsq.planning.tree_planning import DELTA_Q_PREDICTED, planning_update
 from sb3_ertsq.representation.uniform_grid import cell_of
 
 ENV = "MountainCarEnv-v0"
@@ -42,17 +42,23 @@ def planned_leaf_action(before, after):
     return int(changed[0, 0]), int(changed[0, 1])
 
 
-def test_the_default_reading_is_latest_leaf_log():
+def test_the_default_reading_is_predicted_leaf_log():
+    """ΔQ predicted by the tree is the default since docs/study.md confirmed it on held-out seeds."""
     model = ERTSQ(ENV)
-    assert (model.delta_q, model.planning_counts, model.exploration_log) == ("latest", "leaf", "log")
+    assert (model.delta_q, model.planning_counts, model.exploration_log) == ("predicted", "leaf", "log")
     rule = model._planning_rule()
-    assert (rule["delta_q"], rule["counts_per_cell"], rule["log1p"], rule["relative_delta_q"]) == (0, False, False, False)
+    assert (rule["delta_q"], rule["counts_per_cell"], rule["log1p"], rule["relative_delta_q"]) == (
+        DELTA_Q_PREDICTED,
+        False,
+        False,
+        False,
+    )
 
 
 def test_accumulated_delta_q_sums_real_updates_and_planning_resets_it():
     """T = 0: the real updates alone; the accumulated ΔQ of a pair is the sum of its |δ|, at least the latest one
     and larger where the pair was updated more than once. Planning a pair resets its sum to 0."""
-    latest = ERTSQ(ENV, seed=1, planning_steps=0).learn(3_000)
+    latest = ERTSQ(ENV, seed=1, planning_steps=0, delta_q="latest").learn(3_000)
     summed = ERTSQ(ENV, seed=1, planning_steps=0, delta_q="accumulated").learn(3_000)
     np.testing.assert_array_equal(latest.policy.q_table, summed.policy.q_table)  # ΔQ does not steer acting
     dq_latest, dq_summed = latest.learner_state.view("delta_q"), summed.learner_state.view("delta_q")
@@ -132,7 +138,7 @@ def test_leaf_counts_are_the_default():
 def test_log1p_gives_a_bonus_from_the_first_planning_update(reading, bonus_at_one):
     """C_Node(i) = 1: log 1 = 0 leaves ΔQ to decide (action 0); log(1 + 1) gives the unplanned actions a bonus
     λ sqrt(log 2 / ν) that outweighs (1 - λ)|ΔQ| + λ sqrt(log 2 / 1)."""
-    model, arrays, struct, record = learnt(exploration_log=reading)
+    model, arrays, struct, record = learnt(exploration_log=reading, delta_q="latest")  # ΔQ is set by hand below
     node_int = arrays["tree_node_int"]
     for _ in range(10):
         arrays["delta_q"][:] = [1.0, 0.0, 0.0]

@@ -41,6 +41,8 @@ METHODS = (
     ("ERTSQ-aom", "ERTSQ", "ertsq", {"split_rule": "aom"}),
     ("ERTSQ-mor", "ERTSQ", "ertsq", {"split_rule": "mor"}),
     ("ERTSQ-uss", "ERTSQ", "ertsq", {"split_rule": "uss"}),
+    # eq. 13 with ΔQ the pair's latest |δ|: the default until docs/study.md (its hashes are the old ERTSQ-aom's)
+    ("ERTSQ-latest", "ERTSQ", "ertsq", {"delta_q": "latest"}),
     ("PrioritizedERTSQ", "PrioritizedERTSQ", "prioritizedertsq", {}),
 )
 ENVS = ("MountainCarEnv-v0", "MazeEnv-v0")

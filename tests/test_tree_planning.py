@@ -122,7 +122,9 @@ def test_terminal_condition_covers_terminal_transitions():
     bounds = ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5])
 
     def coverage(threshold: float | None) -> float:
-        model = ERTSQ("CartPole-v1", bins=[6, 6, 12, 12], bounds=bounds, seed=0, terminal_variance_threshold=threshold)
+        model = ERTSQ(
+            "CartPole-v1", bins=[6, 6, 12, 12], bounds=bounds, seed=0, terminal_variance_threshold=threshold, delta_q="latest"
+        )
         model.learn(20_000)
         tree = model.tree_model
         samples = tree.samples()

@@ -30,8 +30,10 @@ class ERTSQ(TreeModelAlgorithm):
     Q-learning on discrete(i_t) (eq. 3); a tree model over the continuous states learns the mean state variation and
     reward per leaf and action (section 3.2, Algorithm 3); after each real step, T planning updates start from states
     drawn from I_R, pick the action with the action-selection function of eq. 13, predict i_{t+1} = i_t + μ (eq. 17)
-    and apply eq. 3 to the simulated experience. ΔQ of eq. 13 is the magnitude of the pair's latest TD error, the
-    default of the readings ``delta_q``, ``planning_counts`` and ``exploration_log`` select (docs/study.md).
+    and apply eq. 3 to the simulated experience. ΔQ of eq. 13 is, by default, the magnitude of the TD error that the
+    tree's prediction for (i_t, a) would give now: of the readings ``delta_q``, ``planning_counts`` and
+    ``exploration_log`` select, the one under which eq. 13 beats random planning actions on seeds no choice used
+    (docs/study.md).
     The defaults are the library's defaults, the same for every algorithm (docs/algorithms.md); the paper's settings
     per env (Tables I and III) are ``paper_hyperparams("ertsq", env_id)`` of :mod:`sb3_ertsq.experiment`, from
     ``sb3_ertsq/hyperparams/ertsq.yml``.
@@ -59,9 +61,10 @@ class ERTSQ(TreeModelAlgorithm):
     :param unvisited_count: ν of eq. 13, standing in for a zero planning count C_Node(i,a), in [0, 1)
     :param delta_q_scale: ``"absolute"``: |ΔQ| in reward units, as eq. 13 writes it; ``"relative"``: |ΔQ(s, a)| over
         max_b |ΔQ(s, b)|, so that λ means the same whatever the env's reward scale (our extension; docs/paper-notes.md)
-    :param delta_q: what ΔQ(s, a) of eq. 13 is: ``"latest"``, |δ| of the pair's latest update, real or simulated;
-        ``"accumulated"``, |δ| of its real updates summed since it was last planned (planning it resets the sum);
-        ``"predicted"``, |δ| of the update the tree model's prediction for (i_t, a) would make now
+    :param delta_q: what ΔQ(s, a) of eq. 13 is: ``"predicted"`` (the default), |δ| of the update the tree model's
+        prediction for (i_t, a) would make now; ``"latest"``, |δ| of the pair's latest update, real or simulated (the
+        default before docs/study.md: 1.3-1.6x faster per step, more episodes to learn); ``"accumulated"``, |δ| of its
+        real updates summed since it was last planned (planning it resets the sum)
     :param planning_counts: where C_Node(i) and C_Node(i,a) of eq. 13 are counted: ``"leaf"``, the leaf holding
         i_t; ``"cell"``, the cell discrete(i_t) (one more (S, 1 + A) table)
     :param exploration_log: the bonus's logarithm: ``"log"``, log C as eq. 13 writes it (no bonus while C <= 1);
@@ -105,7 +108,7 @@ class ERTSQ(TreeModelAlgorithm):
         exploration_weight: float = 0.3,
         unvisited_count: float = 0.5,
         delta_q_scale: str = "absolute",
-        delta_q: str = "latest",
+        delta_q: str = "predicted",
         planning_counts: str = "leaf",
         exploration_log: str = "log",
         split_rule: str = "aom",

@@ -48,6 +48,7 @@ Acrobot-v1:
   terminal_variance_threshold: null
   exploration_weight: 0.7496716897203425
   delta_q_scale: absolute
+  delta_q: latest  # the default when this entry was tuned
   bins: 10
   n_timesteps: 100000
 # end: tuned Acrobot-v1
@@ -68,6 +69,7 @@ MountainCar-v0:
   terminal_variance_threshold: null
   exploration_weight: 0.8020126470990623
   delta_q_scale: absolute
+  delta_q: latest  # the default when this entry was tuned
   bins: 30
   n_timesteps: 120000
 # end: tuned MountainCar-v0
@@ -89,6 +91,7 @@ CartPole-v1:
   terminal_variance_threshold: 0.01
   exploration_weight: 0.037332112129197514
   delta_q_scale: relative
+  delta_q: latest  # the default when this entry was tuned
   bins: 14
   n_timesteps: 50000
 # end: tuned CartPole-v1

@@ -64,9 +64,10 @@ class PrioritizedERTSQ(ERTSQ):
     :param unvisited_count: ν of eq. 13, standing in for a zero planning count C_Node(i,a), in [0, 1)
     :param delta_q_scale: ``"absolute"``: |ΔQ| in reward units, as eq. 13 writes it; ``"relative"``: |ΔQ(s, a)| over
         max_b |ΔQ(s, b)|, so that λ means the same whatever the env's reward scale (our extension; docs/paper-notes.md)
-    :param delta_q: what ΔQ(s, a) of eq. 13 is: ``"latest"``, |δ| of the pair's latest update, real or simulated;
-        ``"accumulated"``, |δ| of its real updates summed since it was last planned (planning it resets the sum);
-        ``"predicted"``, |δ| of the update the tree model's prediction for (i_t, a) would make now
+    :param delta_q: what ΔQ(s, a) of eq. 13 is: ``"predicted"`` (the default), |δ| of the update the tree model's
+        prediction for (i_t, a) would make now; ``"latest"``, |δ| of the pair's latest update, real or simulated (the
+        default before docs/study.md: 1.3-1.6x faster per step, more episodes to learn); ``"accumulated"``, |δ| of its
+        real updates summed since it was last planned (planning it resets the sum)
     :param planning_counts: where C_Node(i) and C_Node(i,a) of eq. 13 are counted: ``"leaf"``, the leaf holding
         i_t; ``"cell"``, the cell discrete(i_t) (one more (S, 1 + A) table)
     :param exploration_log: the bonus's logarithm: ``"log"``, log C as eq. 13 writes it (no bonus while C <= 1);
@@ -117,7 +118,7 @@ class PrioritizedERTSQ(ERTSQ):
         exploration_weight: float = 0.3,
         unvisited_count: float = 0.5,
         delta_q_scale: str = "absolute",
-        delta_q: str = "latest",
+        delta_q: str = "predicted",
         planning_counts: str = "leaf",
         exploration_log: str = "log",
         priority_threshold: float = 1e-4,
