@@ -99,3 +99,22 @@ def test_load_memory_quick_run_measures_a_load(tmp_path: Path) -> None:
     row = next(line for line in result.stdout.splitlines() if line.startswith("| valid ERTS-Q model"))
     cells = [cell.strip() for cell in row.strip("|").split("|")]
     assert cells[1] == "loaded" and float(cells[3]) >= 0.5
+
+
+def test_delta_q_quick_run_times_every_reading_and_writes_nothing(tmp_path: Path) -> None:
+    """`bench_delta_q.py --quick` exits 0, prints a row per env and reading with its ratio to the latest reading
+    (1.00x for that one), and leaves the page alone."""
+    script = ROOT / "benchmarks" / "bench_delta_q.py"
+    page = tmp_path / "benchmarks.md"
+    result = subprocess.run(
+        [sys.executable, str(script), "--quick", "--output", str(page)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| `")]
+    assert len(rows) == 6
+    assert all(row.rstrip().endswith("1.00x |") for row in rows if "`latest`" in row)
+    assert not page.exists()
