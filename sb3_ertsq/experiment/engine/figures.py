@@ -102,7 +102,9 @@ def plot_paired(
         for y, c in enumerate(rows):
             d = c.difference
             color = {"better": "#2a7d2a", "worse": "#b03030"}.get(c.verdict, "#555555")
-            ax.errorbar(d.mean, y, xerr=[[d.mean - d.low], [d.high - d.mean]], fmt="o", color=color, capsize=3)
+            # a pooled statistic's point may lie outside its percentile interval: the bar then starts at the point
+            below, above = max(0.0, d.mean - d.low), max(0.0, d.high - d.mean)
+            ax.errorbar(d.mean, y, xerr=[[below], [above]], fmt="o", color=color, capsize=3)
         ax.axvline(0, color="k", lw=0.8)
         ax.set_yticks(range(len(rows)), [c.method for c in rows], fontsize=8)
         ax.set_title(f"{key}: {'higher' if higher else 'lower'} is better", fontsize=9)
