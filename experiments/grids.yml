@@ -7,8 +7,10 @@
 name: grids
 description: >-
   Every method on half, the paper's and double the paper's grid of discrete(·) (the tree methods' trees unchanged),
-  under the paper's protocol on seeds 0-39.
-seeds: {first: 0, count: 40}
+  under the paper's protocol on seeds 120-159.
+# Seeds 120-159, as experiments/paper.yml: ERTS-Q's default reading of eq. 13 was chosen on seeds 0-39.
+seeds: {first: 120, count: 40}
+tuning_seeds: {first: 0, count: 40}
 envs:
   MountainCarEnv-v0: {episodes: 200, max_episode_steps: 2000, threshold: 600}
   MazeEnv-v0: {episodes: 500, max_episode_steps: 5000, threshold: 1000}

@@ -354,3 +354,16 @@ def test_the_report_leaves_out_seeds_a_method_lacks_and_says_so(reported: Path, 
     assert numbers["envs"]["MountainCarEnv-v0"]["seeds"] == [0, 1, 2, 4]
     with pytest.raises(ExperimentError, match="not an experiment folder"):
         report_experiment(tmp_path)
+
+
+def test_the_paired_plot_draws_a_point_outside_its_percentile_interval(reported: Path, tmp_path: Path) -> None:
+    """A pooled first crossing's observed difference can lie outside its bootstrap percentile interval."""
+    from sb3_ertsq.experiment.engine.figures import plot_paired
+    from sb3_ertsq.experiment.engine.results import Comparison
+    from sb3_ertsq.experiment.stats import PairedDifference
+
+    spec = parse_spec((reported / "spec.yml").read_text())
+    car = collect(spec, reported)["MountainCarEnv-v0"]
+    outside = Comparison("dynaq", PairedDifference(-3.0, -2.0, 4.0, -1, 5, 0.5), 0.5, "no difference found", None)
+    path = plot_paired(spec, car, {"first_crossing": ("t", False, [outside])}, "qlearning", tmp_path / "p.png")
+    assert Path(path).read_bytes()[:4] == b"\x89PNG"
