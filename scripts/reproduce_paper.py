@@ -11,9 +11,10 @@ Parts (``--only`` picks some):
 * ``partitions`` — Fig. 11: the maze partition of each split rule after one round.
 
 The rounds are the runs of ``experiments/paper.yml`` (settings: ``sb3_ertsq/hyperparams/<algo>.yml``; round k of
-every method uses seed 120 + k: seeds 0-39 chose ERTS-Q's reading of eq. 13), run by the experiment engine (``sb3-ertsq experiment run``: one record per round in
-``--records``, default ``experiments/results/paper``, so a stopped run resumes and a finished round never runs
-again); its paired report goes to ``<output-dir>/reports/paper.md``. The per-episode lengths also go to
+every method uses seed 120 + k, since seeds 0-39 chose ERTS-Q's reading of eq. 13), run by the experiment engine
+(``sb3-ertsq experiment run``: one record per round in ``--records``, default ``experiments/results/paper``, so a
+stopped run resumes and a finished round never runs again); its paired report goes to
+``<output-dir>/reports/paper.md``. The per-episode lengths also go to
 ``<output-dir>/results.json``; ``--from-json`` re-renders this page's tables and figures from it.
 
     python scripts/reproduce_paper.py                       # the full protocol: writes docs/results.md, docs/img/*
