@@ -1,7 +1,7 @@
 # Why PrioritizedERTSQ loses on the mountain car (docs/prioritized-sweeping.md): its θ and predecessors per cell,
 # one changed at a time from the paper's settings (sb3_ertsq/hyperparams/prioritizedertsq.yml: θ = 1e-4, 8), beside
-# ERTS-Q and TreeDynaQ, under the paper's protocol on seeds 0-39: the seeds a setting is chosen on. A choice is then
-# tested against every method on seeds 80-119 (experiments/prioritized-confirm.yml).
+# ERTS-Q and TreeDynaQ, under the paper's protocol on seeds 0-39: the seeds a setting would be chosen on (none was:
+# no setting beats ERTS-Q, docs/prioritized-sweeping.md).
 #   sb3-ertsq experiment run experiments/prioritized-theta.yml --out experiments/results/prioritized-theta --workers 2
 name: prioritized-theta
 description: >-
