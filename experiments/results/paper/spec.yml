@@ -7,7 +7,10 @@ name: paper
 description: >-
   The paper's protocol: 40 rounds of 200 mountain-car episodes (at most 2000 steps) and of 500 maze episodes (at most
   5000 steps); the paper's metric is the first episode at which the 40-round mean episode length is at most 600 / 1000.
-seeds: {first: 0, count: 40}
+# Seeds 120-159: the reading of eq. 13 that ERTS-Q uses by default was chosen on seeds 0-39 (docs/study.md) and
+# confirmed on 80-119, so the comparison of the methods runs on seeds no choice used.
+seeds: {first: 120, count: 40}
+tuning_seeds: {first: 0, count: 40}
 envs:
   MountainCarEnv-v0: {episodes: 200, max_episode_steps: 2000, threshold: 600}
   MazeEnv-v0: {episodes: 500, max_episode_steps: 5000, threshold: 1000}
