@@ -39,9 +39,10 @@ NOT_RUN = {
     "sb3-ertsq experiment run experiments/": "minutes to hours of runs; tests/test_engine.py runs small specs through "
     "the same command (records, resume, Ctrl-C, a Dask cluster)",
     "sb3-ertsq experiment report runs/": "tests/test_engine.py reports its runs through the same code",
+    "sb3-ertsq experiment report experiments/": "a minute or two per report of the committed records; "
+    "tests/test_engine.py reports its runs through the same code",
     "dask scheduler": "a server that runs until stopped; tests/test_engine.py starts one with two workers",
     "dask worker": "as dask scheduler",
-    "python scripts/prioritized_diagnosis.py": "a minute of rounds; its --quick mode runs in tests/test_engine.py",
     "python benchmarks/bench_toy_text.py": "minutes of timing, and MushroomRL in a venv of its own; its --quick mode runs "
     "in tests/test_benchmarks.py",
 }
@@ -327,7 +328,8 @@ def test_what_the_documented_commands_write_is_ignored_by_git() -> None:
     if not (ROOT / ".git").exists():
         pytest.skip("not a git checkout")
     tracked = set(subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split())
-    outputs = documented_outputs() - tracked  # the docs' own pictures are regenerated on purpose, and committed
+    # the docs' own pictures and the experiments' records are regenerated on purpose, and committed
+    outputs = {o for o in documented_outputs() - tracked if not any(t.startswith(o.rstrip("/") + "/") for t in tracked)}
     assert {"runs/ertsq_maze.zip", "maze.gif", "curves.png", "tree.png", "sweeps/study.log"} <= outputs
     result = subprocess.run(["git", "check-ignore", "--no-index", "--verbose", "--non-matching", *sorted(outputs)],
                             cwd=ROOT, capture_output=True, text=True)  # fmt: skip

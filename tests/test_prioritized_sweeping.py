@@ -176,3 +176,21 @@ def test_a_file_with_a_broken_queue_is_refused():
     with pytest.raises(DamagedModelFileError, match="max-heap"):
         PrioritizedERTSQ.load(io.BytesIO(rewrite(raw, {member: damaged.getvalue()})))
     assert PrioritizedERTSQ.load(io.BytesIO(raw)).queue_size == model.queue_size
+
+
+@pytest.mark.slow
+def test_the_diagnosis_script_reads_the_queue_and_the_q_table(tmp_path):
+    """`scripts/prioritized_diagnosis.py --quick` runs each method once per env and prints a row per checkpoint with
+    the queue's numbers for PrioritizedERTSQ (docs/prioritized-sweeping.md quotes its full run)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "prioritized_diagnosis.py"
+    result = subprocess.run(
+        [sys.executable, str(script), "--quick", "--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "#### MountainCarEnv-v0" in result.stdout and "#### MazeEnv-v0" in result.stdout
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| 1 |")]
+    assert len(rows) == 2 and all(line.count(" / ") == 8 for line in rows)  # 4 cells of 3 figures each

@@ -313,7 +313,11 @@ def _wait_running(tmp_path: Path, timeout: float = 120.0) -> optuna.Study:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if (tmp_path / "study.log").exists():
-            study = optuna.load_study(study_name="s", storage=journal(tmp_path / "study.log"))
+            try:
+                study = optuna.load_study(study_name="s", storage=journal(tmp_path / "study.log"))
+            except KeyError:  # the journal exists, the worker has not written the study into it yet
+                time.sleep(0.2)
+                continue
             running = study.get_trials(states=(TrialState.RUNNING,))
             if running and "heartbeat" in running[0].user_attrs:
                 return study
@@ -337,6 +341,7 @@ def _signal_mid_trial(tmp_path: Path, sig: int, attempts: int = 1) -> tuple[optu
         worker.wait(timeout=30)
     finally:
         worker.kill()
+        worker.wait(timeout=30)  # reaped: a test that fails here leaves no running process behind
     return study, worker.returncode
 
 
