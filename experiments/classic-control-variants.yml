@@ -1,14 +1,14 @@
 # ERTS-Q's library defaults on gymnasium's classic control against each change of issue 14 undone or switched, one
 # at a time (what docs/classic-control.md calls the variants), on the budgets of experiments/classic-control.yml
-# and its first 10 seeds. The defaults themselves are the ertsq-defaults rows there.
+# and its first 5 seeds. The defaults themselves are the ertsq-defaults rows there.
 #   sb3-ertsq experiment run experiments/classic-control-variants.yml --out experiments/results/classic-control-variants --workers 2
 name: classic-control-variants
 description: >-
   ERTS-Q with the library defaults and with one change of issue 14 undone or switched at a time, on MountainCar-v0,
-  Acrobot-v1 and CartPole-v1 at SB3 DQN's budgets, seeds 1000-1009, greedy return of 10 episodes.
-# 10 of classic-control.yml's 20 seeds: ERTS-Q learns Acrobot-v1 at ~10k steps/s, so the 20 seeds' 540 runs take
-# about 40 minutes on two cores; the first 10 take half.
-seeds: {first: 1000, count: 10}
+  Acrobot-v1 and CartPole-v1 at SB3 DQN's budgets, seeds 1000-1004, greedy return of 10 episodes.
+# 5 of classic-control.yml's 20 seeds: ERTS-Q learns Acrobot-v1 at ~10k steps/s, so the 20 seeds' 540 runs take
+# about 40 minutes on two cores, more than the session that ran this had; the first 5 take a quarter.
+seeds: {first: 1000, count: 5}
 tuning_seeds: {first: 0, count: 30}
 envs:
   MountainCar-v0: {steps: 120000, evaluation_episodes: 10}
