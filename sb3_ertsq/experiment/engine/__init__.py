@@ -14,12 +14,10 @@ processes or a Dask cluster, and reports with paired statistics.
 
 from sb3_ertsq.experiment.engine.records import pack, read_records
 from sb3_ertsq.experiment.engine.runner import RunSummary, run_experiment
-from sb3_ertsq.experiment.engine.spec import EnvPlan, ExperimentSpec, MethodPlan, Run, load_spec, parse_spec
+from sb3_ertsq.experiment.engine.spec import ExperimentSpec, Run, load_spec, parse_spec
 
 __all__ = [
-    "EnvPlan",
     "ExperimentSpec",
-    "MethodPlan",
     "Run",
     "RunSummary",
     "load_spec",
