@@ -15,21 +15,31 @@ VERSIONED = ("sb3-ertsq", "stable-baselines3", "gymnasium", "numba", "numpy", "t
 REPOSITORY = Path(__file__).resolve().parents[2]
 
 
-def git_commit(root: Path = REPOSITORY) -> str:
-    """The short commit of the checkout at ``root``, marked when tracked files have uncommitted changes."""
+def code_state(root: Path = REPOSITORY) -> dict[str, str | bool | None]:
+    """The checkout's full commit and whether its tracked files are unchanged (``None`` for both outside a checkout)."""
     try:
-        head = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True, timeout=30
         ).stdout.strip()
-        dirty = subprocess.run(
+        changes = subprocess.run(
             ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
             capture_output=True,
             text=True,
             check=True,
+            timeout=30,
         ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "clean": None}
+    return {"commit": commit, "clean": not changes}
+
+
+def git_commit(root: Path = REPOSITORY) -> str:
+    """The short commit of the checkout at ``root``, marked when tracked files have uncommitted changes."""
+    state = code_state(root)
+    if state["commit"] is None:
         return "unknown"
-    return f"{head} + uncommitted changes" if dirty else head
+    short = str(state["commit"])[:7]
+    return short if state["clean"] else f"{short} + uncommitted changes"
 
 
 def cpu_name() -> str:

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import os
 import socket
-import subprocess
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,31 +18,12 @@ import numpy as np
 from sb3_ertsq.experiment.engine.spec import DQN, Run
 from sb3_ertsq.experiment.hyperparams import resolve_hyperparams
 from sb3_ertsq.experiment.protocol import EpisodeRecorder
-from sb3_ertsq.experiment.provenance import versions
+from sb3_ertsq.experiment.provenance import code_state, versions
 from sb3_ertsq.experiment.registry import algorithm_class
 
 RECORD_FORMAT = 1
 # The greedy evaluation's env is seeded apart from training: this offset plus the training seed.
 EVALUATION_SEED_OFFSET = 1_000_000
-REPOSITORY = Path(__file__).resolve().parents[3]
-
-
-def code_state(root: Path = REPOSITORY) -> dict[str, Any]:
-    """The checkout's commit and whether its tracked files are unchanged (``{"commit": None}`` outside a checkout)."""
-    try:
-        commit = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True, timeout=30
-        ).stdout.strip()
-        changes = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-            timeout=30,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return {"commit": None, "clean": None}
-    return {"commit": commit, "clean": not changes}
 
 
 def make_model(run: Run) -> Any:

@@ -38,13 +38,13 @@ def record_path(out: Path, run_id: str) -> Path:
     return out / RECORDS_DIR / env_id / method / f"{seed}.json"
 
 
-def write_atomically(path: Path, text: str) -> None:
+def write_atomically(path: Path, text: str | bytes) -> None:
     """``text`` into ``path`` through a temporary file in the same folder, synced and renamed over it."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(text.encode() if isinstance(text, str) else text)
             handle.flush()
             os.fsync(handle.fileno())
         os.chmod(tmp_name, FILE_MODE)
@@ -145,15 +145,7 @@ def pack(out: Path) -> tuple[Path, int]:
     records = read_records(out)
     path = out / PACK_FILE
     lines = "".join(json.dumps(records[key], separators=(",", ":"), sort_keys=True) + "\n" for key in sorted(records))
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{PACK_FILE}.", dir=out)
-    try:
-        with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0, filename="") as handle:
-            handle.write(lines.encode())
-        os.chmod(tmp_name, FILE_MODE)
-        os.replace(tmp_name, path)
-    except BaseException:
-        Path(tmp_name).unlink(missing_ok=True)
-        raise
+    write_atomically(path, gzip.compress(lines.encode(), mtime=0))
     for record_file in (out / RECORDS_DIR).glob("*/*/*.json"):
         record_file.unlink()
     for folder in sorted((out / RECORDS_DIR).glob("**/"), reverse=True):

@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 from sb3_ertsq.experiment.engine.backends import run_dask, run_local
-from sb3_ertsq.experiment.engine.execute import code_state
 from sb3_ertsq.experiment.engine.records import (
     SPEC_FILE,
     append_log,
@@ -20,6 +19,7 @@ from sb3_ertsq.experiment.engine.records import (
     write_record,
 )
 from sb3_ertsq.experiment.engine.spec import ExperimentSpec, Run, parse_spec
+from sb3_ertsq.experiment.provenance import code_state
 from sb3_ertsq.experiment.registry import ExperimentError
 
 
@@ -58,7 +58,7 @@ def run_experiment(
     done = finished_runs(spec, read_records(out), out)
     todo = [run for run in runs if run.run_id not in done]
     state = code_state()
-    commit = state["commit"] or "unknown"
+    commit = str(state["commit"] or "unknown")
     where = f"the Dask scheduler at {scheduler}" if scheduler else f"{workers} local worker process{'es' * (workers > 1)}"
     started = time.perf_counter()
 
