@@ -131,7 +131,7 @@ def test_a_sweep_pops_the_largest_pair_and_queues_only_confirmed_predecessors():
             assert known and s_next == s
             s_point = cell_of(point, grid.low, grid.high, grid.bins)
             assert priority == pytest.approx(
-                abs(q_target(q, reward, s_next, terminal, model.gamma) - q[s_point, key % n_actions])
+                abs(q_target(grid.kernel(), q, reward, s_next, point, terminal, model.gamma) - q[s_point, key % n_actions])
             )
             checked += 1
     assert checked > 0

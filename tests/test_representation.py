@@ -11,7 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_ertsq.representation.base import Representation, active_rows, row_of
+from sb3_ertsq.representation.base import active_rows, row_of
+from sb3_ertsq.representation.tile_coding import TileCoding
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 
 
@@ -77,36 +78,11 @@ def test_a_grid_pickles_without_its_compiled_form() -> None:
     np.testing.assert_array_equal(compiled_rows(copy.kernel(), points, 1)[0], grid.cells(points))
 
 
-class TwoTilings(Representation):
-    """Two offset copies of a grid, each point active in one cell of each: a representation of several rows."""
-
-    def __init__(self, grid: UniformGrid, offset: float) -> None:
-        self.grid, self.offset = grid, offset
-
-    @property
-    def n_rows(self) -> int:
-        return 2 * self.grid.n_rows
-
-    @property
-    def n_dims(self) -> int:
-        return self.grid.n_dims
-
-    @property
-    def n_active(self) -> int:
-        return 2
-
-    def kernel(self) -> Any:
-        return self.grid.kernel()
-
-    def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        first, second = self.grid.cells(points), self.grid.cells(points + self.offset) + self.grid.n_rows
-        return np.stack((first, second), axis=1), np.full((len(first), 2), 0.5)
-
-
 def test_a_representation_of_several_rows_gives_rows_and_weights_not_one_row() -> None:
-    tilings = TwoTilings(UniformGrid(4, [0.0], [1.0]), 0.125)
+    tilings = TileCoding(2, 4, [0.0], [1.0])
     rows, weights = tilings.rows(np.array([[0.2], [0.9]]))
-    assert rows.tolist() == [[0, 5], [3, 7]] and weights.sum(axis=1).tolist() == [1.0, 1.0]
+    # tiling 0 (no offset) in tiles 0 and 3, tiling 1 (half a tile on) in 1 and 4, numbered after tiling 0's 5 tiles
+    assert rows.tolist() == [[0, 6], [3, 9]] and weights.tolist() == [[1.0, 1.0], [1.0, 1.0]]
     with pytest.raises(ValueError, match="activates 2 rows per point; use rows"):
         tilings.row(np.array([[0.2]]))
 

@@ -45,7 +45,7 @@ from sb3_ertsq.common.model_file import (
     read_model_file,
     write_model_file,
 )
-from sb3_ertsq.common.policies import ArrayBank, TabularPolicy
+from sb3_ertsq.common.policies import ArrayBank, TabularPolicy, q_table_shape
 from sb3_ertsq.common.schedules import (
     SCHEDULE_REFRESH_STEPS,
     Schedule,
@@ -61,8 +61,10 @@ from sb3_ertsq.core.rng import seed_state
 from sb3_ertsq.core.structs import bind_kernel, make_struct
 from sb3_ertsq.core.validation import check_int, check_memory, check_real, check_seed
 from sb3_ertsq.models.component import ModelComponent
+from sb3_ertsq.representation.base import Representation
 from sb3_ertsq.representation.discrete_spaces import is_discrete_space, observation_points
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
+from sb3_ertsq.representation.factory import REPRESENTATIONS, check_policy_kwargs, make_representation
 from sb3_ertsq.representation.uniform_grid import Bounds, UniformGrid
 from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
 from sb3_ertsq.vec_env.transitions import TransitionSource, VecEnvTransitions
@@ -106,6 +108,8 @@ class TabularAlgorithm(BaseAlgorithm):
     # the StructRef of the step kernel's fields (sb3_ertsq.core.structs) and the record of its hyperparameters
     # (sb3_ertsq.core.records)
     step_struct: ClassVar[type]
+    # the Q representations the algorithm can learn with (sb3_ertsq.representation.factory)
+    q_representations: ClassVar[tuple[str, ...]] = REPRESENTATIONS
     # whether the algorithm's model learns on the continuous state (the tree methods': discrete spaces are refused)
     models_continuous_state: ClassVar[bool] = False
     hyperparameter_record: ClassVar[np.dtype]
@@ -159,8 +163,7 @@ class TabularAlgorithm(BaseAlgorithm):
         seed = check_seed(seed, bits=32)  # SB3 seeds NumPy's global generator, which takes no other
         if tensorboard_log is not None and not isinstance(tensorboard_log, (str, pathlib.Path)):
             raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
-        if policy_kwargs is not None and not (isinstance(policy_kwargs, dict) and not policy_kwargs):
-            raise ValueError(f"TabularPolicy takes no policy_kwargs, got {policy_kwargs!r}")
+        check_policy_kwargs(policy_kwargs, type(self).__name__, self.q_representations)
         self.bins = bins
         self.bounds = bounds
         self.algorithm_name = type(self).__name__
@@ -185,6 +188,7 @@ class TabularAlgorithm(BaseAlgorithm):
         if grid is not None:
             self._set_grid(grid)
             self._adopt_spaces(env)  # type: ignore[arg-type]
+            self.q_representation()  # a representation that does not fit the grid is refused here
         self._transient_reset()
         self._update_schedules()
         if _init_setup_model:
@@ -196,6 +200,11 @@ class TabularAlgorithm(BaseAlgorithm):
         self._grid_bins = [int(b) for b in grid.bins]
         self._grid_low = [float(x) for x in grid.low]
         self._grid_high = [float(x) for x in grid.high]
+
+    def q_representation(self) -> Representation:
+        """How this model represents Q (``policy_kwargs``' ``representation``; the grid by default), over its grid."""
+        kwargs = self.policy_kwargs or {}
+        return make_representation(kwargs.get("representation", "grid"), kwargs.get("representation_kwargs"), self.grid)
 
     @property
     def grid(self) -> UniformGrid:
@@ -225,6 +234,8 @@ class TabularAlgorithm(BaseAlgorithm):
         self._source_env: VecEnv | None = None
         # (the observation, the actions chosen for it) when the last learn() ended after a whole step
         self._pending_actions: tuple[Any, np.ndarray] | None = None
+        # i_t of the step under way (the states a refused step's error reads Q at)
+        self._step_state = np.zeros((0, 0))
 
     def _setup_model(self) -> None:
         if not hasattr(self, "_grid_bins"):
@@ -279,9 +290,12 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _check_memory(self, specs: dict[str, tuple[type[ModelComponent], dict[str, Any]]]) -> None:
         """Refuse, before allocating anything, a model whose arrays would not fit in this machine's memory."""
-        needs = {f"the Q-table ({self.grid.n_cells} cells of bins {self._grid_bins} x {self.n_actions} actions)": (
-            8 * self.grid.n_cells * self.n_actions
-        )}  # fmt: skip
+        representation = self.q_representation()
+        if isinstance(representation, UniformGrid):
+            what = f"the Q-table ({self.grid.n_cells} cells of bins {self._grid_bins} x {self.n_actions} actions)"
+        else:
+            what = f"the Q-table ({representation.n_rows} rows of {representation!r} x {self.n_actions} actions)"
+        needs = {what: 8 * representation.n_rows * self.n_actions}
         labels = self._component_labels()
         for prefix, (kind, config) in specs.items():
             needs[labels.get(prefix, f"the {kind.description}")] = kind.array_bytes(**config)
@@ -374,6 +388,7 @@ class TabularAlgorithm(BaseAlgorithm):
             **self.learner_state.views(),
             **{prefix: component.struct() for prefix, component in self._components.items()},
             "q": self.policy.q_table,
+            "q_representation": self.policy.q_representation.kernel(),
             "rng": self._array("rng_state"),
             "state": state,
             "cell": cell,
@@ -454,8 +469,17 @@ class TabularAlgorithm(BaseAlgorithm):
             # continuing: the actions the last step chose for this observation, so that learn(a) then learn(b) is learn(a + b)
             actions[:] = pending[1]
         else:
-            epsilon_greedy(self.policy.q_table, cell, self.epsilon, self._array("rng_state"), actions)
+            epsilon_greedy(
+                self.policy.q_representation.kernel(),
+                self.policy.q_table,
+                cell,
+                state,
+                self.epsilon,
+                self._array("rng_state"),
+                actions,
+            )
         self._pending_actions = None
+        self._step_state = state
         learn_step = self._bind_kernel(source, state, cell, actions)
         infos = source.infos
         callback.update_locals(
@@ -571,8 +595,10 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _raise_fault(self, fault: int, source: TransitionSource, cell: np.ndarray, actions: np.ndarray) -> None:
         """The error of a step the kernel refused: which env copy, when, and what (sb3_ertsq.core.faults)."""
-        q, timestep = self.policy.q_table, self.num_timesteps
-        what = step_fault_message(fault, source, q, cell, actions, self.beta, self.gamma, timestep)
+        q, representation = self.policy.q_table, self.policy.q_representation
+        taken = representation.action_values(q, self._step_state, cell)[np.arange(cell.size), actions]
+        next_best = representation.action_values(q, source.next_state, source.next_cell).max(axis=1)
+        what = step_fault_message(fault, source, taken, next_best, self.beta, self.gamma, self.num_timesteps)
         raise NonFiniteValueError(f"{describe_env(self.env)}, {what}")
 
     def _on_episodes_end(self, source: TransitionSource, n_done: int, log_interval: int | None) -> None:
@@ -751,10 +777,13 @@ class TabularAlgorithm(BaseAlgorithm):
         save_util.restore_counters(model, file, origin)
         model._update_schedules()  # β and ε where the saved progress left them
         q_table = file.arrays["policy"].get("q_table")
-        if q_table is not None and q_table.shape != (grid.n_cells, model.n_actions):
+        try:
+            needed = q_table_shape(model.q_representation(), model.n_actions)
+        except (TypeError, ValueError) as error:
+            raise DamagedModelFileError(f"{origin}: the saved representation is not valid: {error}") from error
+        if q_table is not None and q_table.shape != needed:
             raise DamagedModelFileError(
-                f"{origin}: the Q-table is {list(q_table.shape)}, the grid and action space need "
-                f"{[grid.n_cells, model.n_actions]}"
+                f"{origin}: the Q-table is {list(q_table.shape)}, the representation and action space need {list(needed)}"
             )
         try:
             model._setup_model()

@@ -28,15 +28,17 @@ from sb3_ertsq.core.faults import (
 )
 from sb3_ertsq.core.rng import randint, uniform
 from sb3_ertsq.core.structs import define_struct
+from sb3_ertsq.representation.base import q_adjust, q_max, q_value
 
 # The fields every step's StructRef starts with (n env copies, d state dimensions, S table rows, A actions):
 #   q (S, A) the Q-table; rng (4,) the PRNG state; stats (4,) the TD-error accumulators (below);
 #   state (n, d) / cell (n,): i_t and s_t, advanced by the kernel; actions (n,): a_t, rewritten by the kernel;
 #   next_state, next_cell, reset_state, reset_cell, rewards, terminated: the TransitionSource's buffers;
-#   hyperparameters (1,): the algorithm's record (sb3_ertsq.core.records).
+#   hyperparameters (1,): the algorithm's record (sb3_ertsq.core.records); q_representation: how Q(s, ·) is read
+#   from q (sb3_ertsq.representation.base: the grid, or tile coding).
 STEP_FIELDS = (
-    "q", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state", "reset_cell", "rewards",
-    "terminated", "hyperparameters",
+    "q", "q_representation", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state",
+    "reset_cell", "rewards", "terminated", "hyperparameters",
 )  # fmt: skip
 
 # Slots of the per-model ``stats`` accumulator (float64), read and cleared by the logging callbacks.
@@ -48,8 +50,54 @@ N_STATS = 4
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
-def q_target(q: np.ndarray, r: float, s_next: int, terminal: bool, gamma: float) -> float:
-    """The target of eq. 3: r + γ max_a' Q(s', a'), or r alone past a terminal state."""
+def q_target(
+    representation: Any, q: np.ndarray, r: float, s_next: int, next_point: np.ndarray, terminal: bool, gamma: float
+) -> float:
+    """The target of eq. 3: r + γ max_a' Q(s', a'), or r alone past a terminal state (s' given as its cell and its
+    point, for the representation: :mod:`sb3_ertsq.representation.base`)."""
+    target = r
+    if not terminal:
+        target += gamma * q_max(representation, q, s_next, next_point)
+    return target
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def q_update(
+    representation: Any,
+    q: np.ndarray,
+    s: int,
+    point: np.ndarray,
+    a: int,
+    r: float,
+    s_next: int,
+    next_point: np.ndarray,
+    terminal: bool,
+    learning_rate: float,
+    gamma: float,
+) -> float:
+    """eq. 3: Q(s,a) <- Q(s,a) + β(r + γ max_a' Q(s',a') - Q(s,a)). Returns δ.
+
+    s and s' are given as their cells and their points (:mod:`sb3_ertsq.representation.base`); on the grid this is
+    one table entry, with tile coding the semi-gradient step over the active tiles. An update whose result would not
+    be finite is not applied and returns NaN.
+    """
+    target = q_target(representation, q, r, s_next, next_point, terminal, gamma)
+    current = q_value(representation, q, s, point, a)
+    delta = target - current
+    step = learning_rate * delta
+    if not math.isfinite(current + step):
+        return math.nan
+    q_adjust(representation, q, s, point, a, current, step)
+    return delta
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def q_update_cells(
+    q: np.ndarray, s: int, a: int, r: float, s_next: int, terminal: bool, learning_rate: float, gamma: float
+) -> float:
+    """eq. 3 on the grid's table, s and s' given as cells alone: the update of the tabular models (the Dyna model's
+    and the experience table's transitions hold cells), for algorithms whose Q is on the grid. Returns δ, or NaN
+    for an update whose result would not be finite (then not applied)."""
     target = r
     if not terminal:
         best = q[s_next, 0]
@@ -57,18 +105,7 @@ def q_target(q: np.ndarray, r: float, s_next: int, terminal: bool, gamma: float)
             if q[s_next, b] > best:
                 best = q[s_next, b]
         target += gamma * best
-    return target
-
-
-@nb.njit(cache=True, error_model="numpy", inline="always")
-def q_update(
-    q: np.ndarray, s: int, a: int, r: float, s_next: int, terminal: bool, learning_rate: float, gamma: float
-) -> float:
-    """eq. 3: Q(s,a) <- Q(s,a) + β(r + γ max_a' Q(s',a') - Q(s,a)). Returns δ.
-
-    An update whose result would not be finite is not applied and returns NaN.
-    """
-    delta = q_target(q, r, s_next, terminal, gamma) - q[s, a]
+    delta = target - q[s, a]
     value = q[s, a] + learning_rate * delta
     if not math.isfinite(value):
         return math.nan
@@ -77,13 +114,13 @@ def q_update(
 
 
 @nb.njit(cache=True, error_model="numpy")
-def greedy_action(q: np.ndarray, s: int, rng: np.ndarray) -> int:
+def greedy_action(representation: Any, q: np.ndarray, s: int, point: np.ndarray, rng: np.ndarray) -> int:
     """argmax_a Q(s, a), ties broken uniformly at random (an all-zero table must not favour action 0)."""
-    best = q[s, 0]
+    best = q_value(representation, q, s, point, 0)
     n_best = 1
     choice = 0
     for a in range(1, q.shape[1]):
-        value = q[s, a]
+        value = q_value(representation, q, s, point, a)
         if value > best:
             best = value
             n_best = 1
@@ -97,13 +134,21 @@ def greedy_action(q: np.ndarray, s: int, rng: np.ndarray) -> int:
 
 
 @nb.njit(cache=True, error_model="numpy")
-def epsilon_greedy(q: np.ndarray, cells: np.ndarray, exploration_rate: float, rng: np.ndarray, actions: np.ndarray) -> None:
+def epsilon_greedy(
+    representation: Any,
+    q: np.ndarray,
+    cells: np.ndarray,
+    points: np.ndarray,
+    exploration_rate: float,
+    rng: np.ndarray,
+    actions: np.ndarray,
+) -> None:
     """ε-greedy(s, Q) of Algorithm 2, step 2, for every env copy."""
     for k in range(cells.shape[0]):
         if uniform(rng) < exploration_rate:
             actions[k] = randint(rng, q.shape[1])
         else:
-            actions[k] = greedy_action(q, cells[k], rng)
+            actions[k] = greedy_action(representation, q, cells[k], points[k], rng)
 
 
 def define_step_struct(proxy: type[structref.StructRefProxy], typeclass: type, fields: tuple[str, ...]) -> None:
@@ -129,9 +174,10 @@ def step_fault(a: Any, h: Any) -> int:
                 return NON_FINITE_OBSERVATION
             if abs(a.next_state[k, d]) > MAX_MAGNITUDE or abs(a.reset_state[k, d]) > MAX_MAGNITUDE:
                 return VALUE_TOO_LARGE
-        s, action = a.cell[k], a.actions[k]
-        target = q_target(a.q, a.rewards[k], a.next_cell[k], a.terminated[k], h.gamma)
-        if not math.isfinite(a.q[s, action] + h.learning_rate * (target - a.q[s, action])):
+        rep, s, action = a.q_representation, a.cell[k], a.actions[k]
+        target = q_target(rep, a.q, a.rewards[k], a.next_cell[k], a.next_state[k], a.terminated[k], h.gamma)
+        current = q_value(rep, a.q, s, a.state[k], action)
+        if not math.isfinite(current + h.learning_rate * (target - current)):
             return NON_FINITE_UPDATE
     return OK
 
@@ -139,19 +185,18 @@ def step_fault(a: Any, h: Any) -> int:
 def step_fault_message(
     fault: int,
     source: Any,
-    q: np.ndarray,
-    cell: np.ndarray,
-    actions: np.ndarray,
+    taken: np.ndarray,
+    next_best: np.ndarray,
     learning_rate: float,
     gamma: float,
     timestep: int,
 ) -> str:
     """What :func:`step_fault` (or a planning update) refused at ``timestep``, for the error: which env copy and what
-    it gave (``source``: the step's TransitionSource)."""
+    it gave (``source``: the step's TransitionSource; ``taken``: Q(s_t, a_t) and ``next_best``: max_a Q(s_{t+1}, a)
+    of each copy)."""
     rewards = source.rewards
     if fault == NON_FINITE_UPDATE:
-        bootstrap = np.where(source.terminated, 0.0, gamma * q[source.next_cell].max(axis=1))
-        taken = q[cell, actions]
+        bootstrap = np.where(source.terminated, 0.0, gamma * next_best)
         with np.errstate(over="ignore", invalid="ignore"):
             bad = ~np.isfinite(taken + learning_rate * (rewards + bootstrap - taken))
     else:
@@ -165,13 +210,29 @@ def step_fault_message(
     return f"{where}, at timestep {timestep}: {DESCRIPTIONS[fault]} ({values}){unchanged}"
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def real_update(a: Any, h: Any, k: int) -> float:
+    """eq. 3 on env copy k's real transition (i_t, a_t, r_{t+1}, i_{t+1}); returns δ."""
+    return q_update(
+        a.q_representation,
+        a.q,
+        a.cell[k],
+        a.state[k],
+        a.actions[k],
+        a.rewards[k],
+        a.next_cell[k],
+        a.next_state[k],
+        a.terminated[k],
+        h.learning_rate,
+        h.gamma,
+    )
+
+
 @nb.njit(cache=True, error_model="numpy")
 def real_updates(a: Any, h: Any) -> None:
     """Algorithm 2, step 6: eq. 3 on the real transition of every env copy."""
     for k in range(a.cell.shape[0]):
-        delta = abs(
-            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], h.learning_rate, h.gamma)
-        )
+        delta = abs(real_update(a, h, k))
         a.stats[STAT_REAL_TD] += delta
         a.stats[STAT_REAL_UPDATES] += 1.0
 
@@ -181,9 +242,7 @@ def real_updates_tracking(a: Any, h: Any, accumulate: bool) -> None:
     """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13), or
     adding it to what the pair has gathered since it was last planned (``accumulate``)."""
     for k in range(a.cell.shape[0]):
-        delta = abs(
-            q_update(a.q, a.cell[k], a.actions[k], a.rewards[k], a.next_cell[k], a.terminated[k], h.learning_rate, h.gamma)
-        )
+        delta = abs(real_update(a, h, k))
         if accumulate:
             a.delta_q[a.cell[k], a.actions[k]] += delta
         else:
@@ -208,4 +267,4 @@ def next_actions(a: Any, h: Any) -> None:
     """The end of every step: i_t <- the observation to act from next, then ε-greedy actions for it (Algorithm 2,
     step 2)."""
     advance(a)
-    epsilon_greedy(a.q, a.cell, h.exploration_rate, a.rng, a.actions)
+    epsilon_greedy(a.q_representation, a.q, a.cell, a.state, h.exploration_rate, a.rng, a.actions)

@@ -23,8 +23,20 @@ from sb3_ertsq.common.model_file import (
     write_model_file,
 )
 from sb3_ertsq.core.files import atomic_write
+from sb3_ertsq.representation.base import Representation
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
+from sb3_ertsq.representation.factory import make_representation
 from sb3_ertsq.representation.uniform_grid import UniformGrid, cells_of
+
+# The arguments a policy file saves (TabularPolicy.save)
+POLICY_ARGUMENTS = (
+    "grid_bins", "grid_low", "grid_high", "initial_q_value", "representation", "representation_kwargs",
+)  # fmt: skip
+
+
+def q_table_shape(representation: Representation, n_actions: int) -> tuple[int, int]:
+    """The Q-table's shape: one row per row of the representation, one column per action."""
+    return representation.n_rows, n_actions
 
 
 class ArrayBank(th.nn.Module):
@@ -56,6 +68,9 @@ class TabularPolicy(BasePolicy):
     :param grid_low: lower grid bounds per state dimension
     :param grid_high: upper grid bounds per state dimension
     :param initial_q_value: the value every Q(s, a) starts from
+    :param representation: how Q is represented (:mod:`sb3_ertsq.representation.factory`): ``"grid"``, one value
+        per cell and action, or ``"tile_coding"``
+    :param representation_kwargs: the representation's arguments (tile coding: ``tilings``, ``tiles``, ``size``)
     """
 
     def __init__(
@@ -66,13 +81,19 @@ class TabularPolicy(BasePolicy):
         grid_low: list[float],
         grid_high: list[float],
         initial_q_value: float = 0.0,
+        representation: str = "grid",
+        representation_kwargs: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(observation_space, action_space)
         self.grid = UniformGrid(grid_bins, grid_low, grid_high)
         self.initial_q_value = float(initial_q_value)
+        self.representation = representation
+        self.representation_kwargs = None if representation_kwargs is None else dict(representation_kwargs)
+        self.q_representation = make_representation(representation, self.representation_kwargs, self.grid)
         self.n_actions = int(action_space.n)
         self.arrays = ArrayBank()
-        self.q_table = self.arrays.add("q_table", np.full((self.grid.n_cells, self.n_actions), self.initial_q_value))
+        initial = self.q_representation.initial_weight(self.initial_q_value)
+        self.q_table = self.arrays.add("q_table", np.full(q_table_shape(self.q_representation, self.n_actions), initial))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -81,6 +102,8 @@ class TabularPolicy(BasePolicy):
             grid_low=self.grid.low.tolist(),
             grid_high=self.grid.high.tolist(),
             initial_q_value=self.initial_q_value,
+            representation=self.representation,
+            representation_kwargs=self.representation_kwargs,
         )
         return data
 
@@ -91,7 +114,7 @@ class TabularPolicy(BasePolicy):
             "policy": type(self).__name__,
             "observation_space": space_to_json(self.observation_space),
             "action_space": space_to_json(self.action_space),
-            "arguments": {name: arguments[name] for name in ("grid_bins", "grid_low", "grid_high", "initial_q_value")},
+            "arguments": {name: arguments[name] for name in POLICY_ARGUMENTS},
         }
         atomic_write(path, lambda handle: write_model_file(handle, data, {"policy": {"q_table": self.q_table}}))
 
@@ -149,9 +172,29 @@ class TabularPolicy(BasePolicy):
         cells_of(points, self.grid.low, self.grid.high, self.grid.bins, cells)
         return cells, batched
 
-    def greedy_actions(self, cells: np.ndarray) -> np.ndarray:
-        """argmax_a Q(s, a) per cell; ties go to the lowest action (deterministic)."""
-        return np.argmax(self.q_table[cells], axis=1).astype(np.int64)
+    def observation_states(self, observation: np.ndarray | dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The points i (n, d) and cells s = discrete(i) (n,) of a single or batched observation, and whether it was
+        batched (:meth:`observation_cells`). A representation that reads the point needs it: an observation of cells
+        alone is refused then."""
+        cells, batched = self.observation_cells(observation)
+        if isinstance(self.q_representation, UniformGrid):
+            return np.zeros((cells.size, self.grid.n_dims)), cells, batched
+        if isinstance(observation, dict):
+            if STATE_KEY not in observation:
+                raise ValueError(
+                    f"a {self.representation} policy reads Q at the state: the observation needs the key '{STATE_KEY}'"
+                )
+            observation = observation[STATE_KEY]
+        points = np.ascontiguousarray(np.asarray(observation, dtype=np.float64).reshape(-1, self.grid.n_dims))
+        return points, cells, batched
+
+    def action_values(self, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """Q(s, ·) of each state (n, A), from its points and cells (:meth:`observation_states`)."""
+        return self.q_representation.action_values(self.q_table, points, cells)
+
+    def greedy_actions(self, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """argmax_a Q(s, a) per state; ties go to the lowest action (deterministic)."""
+        return np.argmax(self.action_values(points, cells), axis=1).astype(np.int64)
 
     def predict(
         self,
@@ -160,15 +203,15 @@ class TabularPolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        cells, batched = self.observation_cells(observation)
-        actions = self.greedy_actions(cells)
+        points, cells, batched = self.observation_states(observation)
+        actions = self.greedy_actions(points, cells)
         return (actions if batched else actions.reshape(())), state
 
     def _predict(self, observation: Any, deterministic: bool = False) -> th.Tensor:
-        cells, _ = self.observation_cells(
+        points, cells, _ = self.observation_states(
             {CELL_KEY: observation.cpu().numpy().astype(np.int64)} if isinstance(observation, th.Tensor) else observation
         )
-        return th.from_numpy(self.greedy_actions(cells))
+        return th.from_numpy(self.greedy_actions(points, cells))
 
     def forward(self, observation: Any, deterministic: bool = False) -> th.Tensor:
         return self._predict(observation, deterministic)

@@ -17,7 +17,7 @@ from sb3_ertsq.common.kernels import (
     STAT_PLANNING_UPDATES,
     define_step_struct,
     next_actions,
-    q_update,
+    q_update_cells,
     real_updates,
     step_fault,
 )
@@ -59,7 +59,7 @@ def model_backup(q: np.ndarray, model: Any, s: int, a: int, learning_rate: float
     """Algorithm 1 steps 7-8 for an observed (s, a): the eq. 3 update of ``q`` from Model(s, a); returns the TD error."""
     transitions = model.transitions
     # step 7: (s', r) <- Model(s, a)
-    return q_update(q, s, a, model.rewards[s, a], transitions[s, a, 0], transitions[s, a, 1] != 0, learning_rate, gamma)
+    return q_update_cells(q, s, a, model.rewards[s, a], transitions[s, a, 0], transitions[s, a, 1] != 0, learning_rate, gamma)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -94,7 +94,7 @@ def sample_model_plan(q: np.ndarray, model: Any, n_updates: int, learning_rate: 
         s, a, k = sample_model_sample(model, rng)
         outcome = model.outcomes[s, a, k]
         reward = model.reward_sums[s, a, k] / model.counts[s, a, k]
-        td_error = q_update(q, s, a, reward, outcome[0], outcome[1] != 0, learning_rate, gamma)
+        td_error = q_update_cells(q, s, a, reward, outcome[0], outcome[1] != 0, learning_rate, gamma)
         if td_error != td_error:
             return math.nan
         total += abs(td_error)
@@ -201,6 +201,8 @@ class DynaQ(TabularAlgorithm):
     """
 
     step_struct = DynaQArrays
+    # its tabular model holds the cells of transitions, not their states: Q on the grid alone
+    q_representations = ("grid",)
     hyperparameter_record = HYPERPARAMETERS
 
     def __init__(

@@ -16,7 +16,7 @@ from sb3_ertsq.common.kernels import (
     STAT_PLANNING_UPDATES,
     define_step_struct,
     next_actions,
-    q_update,
+    q_update_cells,
     real_updates,
     step_fault,
 )
@@ -72,7 +72,7 @@ def table_replay(q: np.ndarray, table: Any, n_updates: int, learning_rate: float
     for _ in range(n_updates):
         slot = randint(rng, size)
         # eq. 3 on the stored experience; the target is r alone past a terminal state
-        td_error = q_update(
+        td_error = q_update_cells(
             q,
             transitions[slot, COL_STATE],
             transitions[slot, COL_ACTION],
@@ -147,6 +147,8 @@ class ERQLearning(TabularAlgorithm):
     """
 
     step_struct = ERQLearningArrays
+    # its experience table holds the cells of transitions, not their states: Q on the grid alone
+    q_representations = ("grid",)
     hyperparameter_record = HYPERPARAMETERS
 
     def __init__(

@@ -294,6 +294,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
                 self._component("tree", TreeModel),
                 self._component("recorded_states", StateMemory),
                 self.grid,
+                self.policy.q_representation,
                 self.hyperparameter_record,
                 self.planner_window,
                 self.planner_timeout,

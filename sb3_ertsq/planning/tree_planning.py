@@ -38,7 +38,7 @@ from sb3_ertsq.models.tree.kernels import tree_count_planning, tree_descend, tre
 from sb3_ertsq.models.tree.layout import PLAN_COUNT, PLAN_COUNT_A
 from sb3_ertsq.models.tree.split import tree_insert
 from sb3_ertsq.planning.action_selection import select_action
-from sb3_ertsq.representation.base import row_of
+from sb3_ertsq.representation.base import q_value, row_of
 
 # planning_action: the action of Algorithm 4, step 3
 RANDOM_ACTION = 0  # tree-based Dyna-Q (ref. [27]): uniformly random
@@ -165,7 +165,10 @@ def simulated_update(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -
     known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
     if not known:
         return True
-    delta = q_update(a.q, s, action, reward, s_next, terminal, h.learning_rate, h.gamma)
+    point = a.recorded_states.rows[row]
+    delta = q_update(
+        a.q_representation, a.q, s, point, action, reward, s_next, a.next_point, terminal, h.learning_rate, h.gamma
+    )
     if not math.isfinite(delta):
         return False
     # ΔQ: this update's |δ|; accumulated: the pair was planned, its account starts again from 0
@@ -180,9 +183,14 @@ def predicted_delta_q(a: Any, h: Any, row: int, leaf: int, s: int) -> np.ndarray
     """|δ| of eq. 3 for each action as the tree model would simulate it from I_R's state ``row`` now (0 where the
     leaf holds no sample of the action), in the scratch vector ``a.predicted_delta_q``."""
     out = a.predicted_delta_q
+    point = a.recorded_states.rows[row]
     for action in range(out.shape[0]):
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
-        out[action] = abs(q_target(a.q, reward, s_next, terminal, h.gamma) - a.q[s, action]) if known else 0.0
+        if known:
+            target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)
+            out[action] = abs(target - q_value(a.q_representation, a.q, s, point, action))
+        else:
+            out[action] = 0.0
     return out
 
 

@@ -44,7 +44,7 @@ from sb3_ertsq.planning.tree_planning import (
     simulated_update,
 )
 from sb3_ertsq.prioritized_erts_q.priority_queue import SIZE, heap_pop, heap_push
-from sb3_ertsq.representation.base import row_of
+from sb3_ertsq.representation.base import q_value, row_of
 
 # The record of PrioritizedERTSQ: the tree methods' (sb3_ertsq.planning.tree_planning), and θ.
 HYPERPARAMETERS = record_dtype({**TREE_PLANNING_FIELDS, "priority_threshold": float})
@@ -106,8 +106,10 @@ def queue_predecessors(a: Any, h: Any, s: int) -> None:
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
         if not known or s_next != s:
             continue
-        s_row = row_of(a.representation, a.recorded_states.rows[row])
-        priority = abs(q_target(a.q, reward, s_next, terminal, h.gamma) - a.q[s_row, action])
+        point = a.recorded_states.rows[row]
+        s_row = row_of(a.representation, point)
+        target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)
+        priority = abs(target - q_value(a.q_representation, a.q, s_row, point, action))
         if priority > h.priority_threshold:
             queue_pair(a, key, priority)
 

@@ -12,6 +12,16 @@ implements for its own StructRef type with ``numba.extending.overload`` (as
   row per point (``n_active == 1``);
 - :func:`active_rows` ``(representation, point, rows, weights) -> count``: the active rows of ``point`` and their
   weights, written into ``rows`` and ``weights`` (each of length ``n_active``).
+
+The Q-function reads and writes Q through four more, given a state both as its grid cell s = discrete(i) and as its
+point i (a partition uses the cell, which the env already computed; tile coding the point):
+
+- :func:`q_value` ``(representation, q, cell, point, action)``: Q(s, a);
+- :func:`q_values` ``(representation, q, cell, point, out)``: Q(s, ·) into ``out`` (A,);
+- :func:`q_max` ``(representation, q, cell, point)``: max_a Q(s, a), the bootstrap of eq. 3;
+- :func:`q_adjust` ``(representation, q, cell, point, action, current, step)``: Q(s, a) <- ``current`` + ``step``
+  where ``current`` is Q(s, a) as :func:`q_value` read it (one entry on a partition; the semi-gradient step spread
+  over the active rows for an overlapping code).
 """
 
 from __future__ import annotations
@@ -31,6 +41,28 @@ def active_rows(representation: Any, point: np.ndarray, rows: np.ndarray, weight
     """The rows active for ``point`` and their weights, written into ``rows`` and ``weights``; returns how many
     (compiled code)."""
     raise NotImplementedError("active_rows runs in compiled code only; from Python use Representation.rows")
+
+
+def q_value(representation: Any, q: np.ndarray, cell: int, point: np.ndarray, action: int) -> float:
+    """Q(s, a) of the state at ``cell`` / ``point`` (compiled code)."""
+    raise NotImplementedError("q_value runs in compiled code only; from Python use Representation.action_values")
+
+
+def q_values(representation: Any, q: np.ndarray, cell: int, point: np.ndarray, out: np.ndarray) -> None:
+    """Q(s, ·) of the state at ``cell`` / ``point`` into ``out`` (compiled code)."""
+    raise NotImplementedError("q_values runs in compiled code only; from Python use Representation.action_values")
+
+
+def q_max(representation: Any, q: np.ndarray, cell: int, point: np.ndarray) -> float:
+    """max_a Q(s, a) of the state at ``cell`` / ``point`` (compiled code)."""
+    raise NotImplementedError("q_max runs in compiled code only; from Python use Representation.action_values")
+
+
+def q_adjust(
+    representation: Any, q: np.ndarray, cell: int, point: np.ndarray, action: int, current: float, step: float
+) -> None:
+    """Q(s, a) <- ``current`` + ``step``, ``current`` being Q(s, a) as read by :func:`q_value` (compiled code)."""
+    raise NotImplementedError("q_adjust runs in compiled code only")
 
 
 class Representation(ABC):
@@ -58,6 +90,15 @@ class Representation(ABC):
     @abstractmethod
     def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The active rows of each point of ``points`` (n, d) and their weights: int64 and float64 arrays (n, n_active)."""
+
+    def initial_weight(self, initial_q_value: float) -> float:
+        """The value of every table entry for which an untouched Q(s, a) is ``initial_q_value`` (a partition: itself)."""
+        return initial_q_value
+
+    @abstractmethod
+    def action_values(self, q: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """Q(s, ·) of each state (n, A) from the table ``q``, the states given as their ``points`` (n, d) and grid
+        ``cells`` (n,): the values compiled code computes, to the bit."""
 
     def row(self, points: np.ndarray) -> np.ndarray:
         """The one row of each point of ``points`` (n, d), for a representation with one active row per point."""

@@ -19,7 +19,7 @@ from numba.core.extending import overload
 from numba.experimental import structref
 
 from sb3_ertsq.core.structs import StructType, define_struct, make_struct
-from sb3_ertsq.representation.base import Representation, active_rows, row_of
+from sb3_ertsq.representation.base import Representation, active_rows, q_adjust, q_max, q_value, q_values, row_of
 
 # A grid's (low, high) bounds, as the algorithms' ``bounds`` argument takes them
 Bounds = tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray]
@@ -85,6 +85,58 @@ def _grid_active_rows(representation: Any, point: Any, rows: Any, weights: Any) 
     return impl
 
 
+# The Q-function on the grid: one entry per (cell, action), read at the cell the env computed (the point is not used)
+
+
+@overload(q_value, inline="always")
+def _grid_q_value(representation: Any, q: Any, cell: Any, point: Any, action: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, q: Any, cell: Any, point: Any, action: Any) -> float:
+        return q[cell, action]
+
+    return impl
+
+
+@overload(q_values, inline="always")
+def _grid_q_values(representation: Any, q: Any, cell: Any, point: Any, out: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, q: Any, cell: Any, point: Any, out: Any) -> None:
+        for b in range(q.shape[1]):
+            out[b] = q[cell, b]
+
+    return impl
+
+
+@overload(q_max, inline="always")
+def _grid_q_max(representation: Any, q: Any, cell: Any, point: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, q: Any, cell: Any, point: Any) -> float:
+        best = q[cell, 0]
+        for b in range(1, q.shape[1]):
+            if q[cell, b] > best:
+                best = q[cell, b]
+        return best
+
+    return impl
+
+
+@overload(q_adjust, inline="always")
+def _grid_q_adjust(representation: Any, q: Any, cell: Any, point: Any, action: Any, current: Any, step: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, q: Any, cell: Any, point: Any, action: Any, current: Any, step: Any) -> None:
+        q[cell, action] = current + step
+
+    return impl
+
+
 class UniformGrid(Representation):
     """A uniform grid of ``bins[d]`` cells over ``[low[d], high[d]]`` in each dimension d.
 
@@ -136,6 +188,9 @@ class UniformGrid(Representation):
     def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cells = self.cells(points)
         return cells[:, None], np.ones((cells.size, 1))
+
+    def action_values(self, q: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        return q[cells]
 
     def __getstate__(self) -> dict[str, Any]:
         # the compiled StructRef is rebuilt where it is needed, never pickled

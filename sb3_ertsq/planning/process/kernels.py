@@ -78,6 +78,7 @@ class ProcessPlannerArrays(structref.StructRefProxy):
 
 PLANNER_FIELDS = (
     "q",
+    "q_representation",
     "rng",
     "stats",
     "hyperparameters",

@@ -61,6 +61,7 @@ def _plan(conn: Connection, settings: PlannerSettings) -> None:
             for prefix, kind in settings.components.items()
         },
         "q": q,
+        "q_representation": settings.q_representation.kernel(),
         # lockstep shares the learner's PRNG state and statistics (so the run is inline's, bit for bit); async has its own
         "rng": model.arrays["rng_state"] if lockstep else channel.arrays["planner_rng"],
         "stats": model.arrays["stats"] if lockstep else channel.arrays["planner_stats"],

@@ -93,7 +93,8 @@ class PlannerProcess:
     :param mode: ``"lockstep"`` or ``"async"``
     :param model_block: the model's shared arrays (``q_table``, ``rng_state``, ``stats``, ``delta_q``, the tree, I_R)
     :param components: the model components in that block: buffer prefix -> their StructRef class
-    :param representation: discrete(·), which planning indexes Q by
+    :param representation: discrete(·), which planning indexes the models' tables by
+    :param q_representation: how Q is read and written (the grid, or tile coding)
     :param record: the dtype of the algorithm's hyperparameters record, which the channel holds for both sides
     :param state_memory: I_R's capacity (the planner's leaf cache)
     :param n_envs: env copies per step; n_dims: the state's dimensions
@@ -108,6 +109,7 @@ class PlannerProcess:
         model_block: SharedBlock,
         components: Mapping[str, Any],
         representation: Representation,
+        q_representation: Representation,
         record: np.dtype,
         state_memory: int,
         n_envs: int,
@@ -147,6 +149,7 @@ class PlannerProcess:
             channel_layout=self.channel.layout,
             components=dict(components),
             representation=representation,
+            q_representation=q_representation,
             state_memory=state_memory,
         )
         try:

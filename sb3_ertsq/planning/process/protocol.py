@@ -43,7 +43,8 @@ class PlannerSettings:
     :param channel_fd: the descriptor number of the channel's block (the ring, counters, the record)
     :param channel_layout: where each of its arrays lies
     :param components: the model components in the model's block: buffer prefix -> their StructRef class
-    :param representation: discrete(·), which the planning updates index Q by
+    :param representation: discrete(·), which the planning updates index the models' tables by
+    :param q_representation: how Q is read and written (the grid, or tile coding)
     :param state_memory: I_R's capacity (the size of the planner's leaf cache)
     """
 
@@ -54,6 +55,7 @@ class PlannerSettings:
     channel_layout: BlockLayout
     components: dict[str, Any]
     representation: Representation
+    q_representation: Representation
     state_memory: int
 
 
