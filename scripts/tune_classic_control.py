@@ -11,6 +11,13 @@ and the page gets a table of the studies.
 
     python scripts/tune_classic_control.py                 # 15 studies of 30 trials, 2 at a time (~1 hour on 2 cores)
     python scripts/tune_classic_control.py --quick         # 2 trials of 2,000 steps, QLearning and ERTSQ, one env
+    python scripts/tune_classic_control.py --representation tile_coding   # Q by tile coding (docs/classic-control.md)
+
+With ``--representation tile_coding`` Q is tile-coded (``policy_kwargs``) for the algorithms that learn with it
+(QLearning, TreeDynaQ, ERTSQ), the tilings and tiles are searched in place of the bins (:data:`TILE_SEARCH`, the
+grid fixed at :data:`TILE_CODING_BINS` for what it still indexes: ΔQ and the plan counts), and so is the
+initial value of Q (optimism: the book's MountainCar explores with Q = 0 under rewards of -1, ε = 0); the best
+entries go to ``sb3_ertsq/hyperparams/tile_coding/<algo>.yml``.
     sb3-ertsq experiment run experiments/classic-control.yml --out DIR   # then evaluate them on seeds no trial used
 
 The studies are journal files under ``runs/tuning/``: rerunning the command resumes them (each stops at
@@ -46,6 +53,19 @@ ENVS: dict[str, dict[str, Any]] = {
     "CartPole-v1": {"budget": 50_000, "grid": {"bounds": ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5])}},
 }
 ALGOS = ("qlearning", "erqlearning", "dynaq", "treedynaq", "ertsq")
+# the algorithms that learn with tile coding (DynaQ's and ERQLearning's tables hold cells)
+TILE_ALGOS = ("qlearning", "treedynaq", "ertsq")
+TILINGS = "policy_kwargs.representation_kwargs.tilings"
+TILES = "policy_kwargs.representation_kwargs.tiles"
+# tile coding's search per env: k tilings, intervals per dimension of one tiling, Q's initial value (0 is optimistic
+# under MountainCar's and Acrobot's rewards of -1; CartPole's +1 per step needs a positive one to be)
+TILE_SEARCH: dict[str, dict[str, list[Any]]] = {
+    "MountainCar-v0": {TILINGS: [4, 8, 16], TILES: [4, 6, 8, 10, 12], "initial_q_value": [0.0, 10.0]},
+    "Acrobot-v1": {TILINGS: [4, 8, 16], TILES: [3, 4, 5, 6], "initial_q_value": [0.0, 10.0]},
+    "CartPole-v1": {TILINGS: [4, 8, 16], TILES: [3, 4, 6, 8], "initial_q_value": [0.0, 20.0, 100.0]},
+}
+# the grid under tile coding (it indexes ΔQ and the plan counts per cell, which the tuned entries do not use)
+TILE_CODING_BINS = {"MountainCar-v0": 10, "Acrobot-v1": 4, "CartPole-v1": 6}
 
 ROOT = Path(__file__).resolve().parents[1]
 HYPERPARAMS = ROOT / "sb3_ertsq" / "hyperparams"
@@ -58,6 +78,10 @@ BINS: dict[str, list[int]] = {
 
 
 def study_settings(algo: str, env_id: str, args: argparse.Namespace, root: Path) -> SweepSettings:
+    fixed, search = dict(ENVS[env_id]["grid"]), {"bins": BINS[env_id]}
+    if args.representation == "tile_coding":
+        fixed.update(bins=TILE_CODING_BINS[env_id], policy_kwargs={"representation": "tile_coding"})
+        search = TILE_SEARCH[env_id]
     return SweepSettings(
         algo=algo,
         env=env_id,
@@ -69,8 +93,8 @@ def study_settings(algo: str, env_id: str, args: argparse.Namespace, root: Path)
         n_startup_trials=args.n_startup_trials,
         seed=args.seed,
         output_dir=str(root / env_id / algo),
-        fixed=dict(ENVS[env_id]["grid"]) or None,
-        search={"bins": BINS[env_id]},
+        fixed=fixed or None,
+        search=search,
     )
 
 
@@ -145,17 +169,26 @@ def entry_block(summary: dict[str, Any], args: argparse.Namespace) -> str:
     )
 
 
-def table(summaries: list[dict[str, Any]]) -> str:
+def searched(env_id: str, tiles: bool) -> str:
+    if not tiles:
+        return f"bins {BINS[env_id]}"
+    return ", ".join(f"{name.rsplit('.', 1)[-1]} {choices}" for name, choices in TILE_SEARCH[env_id].items())
+
+
+def table(summaries: list[dict[str, Any]], tiles: bool = False) -> str:
+    names = (TILINGS, TILES, "initial_q_value") if tiles else ("bins",)
+    names += ("learning_rate", "gamma", "exploration_rate", "planning_steps")
+    heading = "tilings, tiles, Q₀" if tiles else "bins"
     lines = []
     for env_id in ENVS:
         rows = [s for s in summaries if s["env"] == env_id]
         if not rows:
             continue
         lines += [
-            f"### {env_id} ({ENVS[env_id]['budget']:,} steps per trial; bins searched: {BINS[env_id]})",
+            f"### {env_id} ({ENVS[env_id]['budget']:,} steps per trial; searched: {searched(env_id, tiles)})",
             "",
             "| algorithm | best trial's return (its seed) | median of completed trials | complete / pruned / failed"
-            " | study wall time | best bins, β, γ, ε, T |",
+            f" | study wall time | best {heading}, β, γ, ε, T |",
             "|---|---|---|---|---|---|",
         ]
         for algo in ALGOS:
@@ -163,7 +196,7 @@ def table(summaries: list[dict[str, Any]]) -> str:
                 params = s["best_params"]
                 chosen = ", ".join(
                     f"{params[name]:.3g}" if isinstance(params.get(name), float) else str(params.get(name, "—"))
-                    for name in ("bins", "learning_rate", "gamma", "exploration_rate", "planning_steps")
+                    for name in names
                 )
                 lines.append(
                     f"| `{ALGORITHMS[algo].__name__}` | {s['best_value']:.1f} (trial {s['best_number']}, seed "
@@ -185,10 +218,14 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="the study seed (trial seeds 0..n-1 for 0)")
     parser.add_argument("--workers", type=int, default=2, help="studies run at once")
     parser.add_argument("--quick", action="store_true", help="2 trials of 2,000 steps, QLearning and ERTSQ, CartPole")
+    parser.add_argument("--representation", choices=("grid", "tile_coding"), default="grid", help="how Q is represented")
     args = parser.parse_args()
+    tiles = args.representation == "tile_coding"
+    if tiles:
+        args.algos = [algo for algo in args.algos if algo in TILE_ALGOS]
     if args.quick:
         args.n_trials, args.n_startup_trials, args.algos, args.envs = 2, 1, ["qlearning", "ertsq"], ["CartPole-v1"]
-    root = Path(tempfile.mkdtemp(prefix="tune-")) if args.quick else ROOT / "runs" / "tuning"
+    root = Path(tempfile.mkdtemp(prefix="tune-")) if args.quick else ROOT / "runs" / ("tuning-tiles" if tiles else "tuning")
     # the slowest env first, so that the workers end together
     order = sorted(args.envs, key=lambda env_id: -ENVS[env_id]["budget"] * (2 if env_id == "Acrobot-v1" else 1))
     jobs = [study_settings(algo, env_id, args, root) for env_id in order for algo in reversed(args.algos)]
@@ -196,7 +233,7 @@ def main() -> None:
 
     summaries = run_studies(jobs, args.workers)
     wall = time.perf_counter() - start
-    body = table(summaries)
+    body = table(summaries, tiles)
     print(body)
     with open(root / "summary.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=[key for key in summaries[0] if key != "best_params"])
@@ -206,21 +243,25 @@ def main() -> None:
         for s in summaries:
             print(entry_block(s, args))
         return
+    folder = HYPERPARAMS / "tile_coding" if tiles else HYPERPARAMS
+    folder.mkdir(exist_ok=True)
     for s in summaries:
-        put_entry(HYPERPARAMS / f"{s['algo']}.yml", s["env"], entry_block(s, args))
+        put_entry(folder / f"{s['algo']}.yml", s["env"], entry_block(s, args))
     info = machine()
-    header = (
-        "## Tuning (issue 11)\n\n"
-        f"Written by `python scripts/tune_classic_control.py --n-trials {args.n_trials}`, commit {git_commit()}, "
+    section = "tuning-tile-coding" if tiles else "tuning"
+    title = "## Tuning with tile coding\n\n" if tiles else "## Tuning (issue 11)\n\n"
+    command = "python scripts/tune_classic_control.py" + (" --representation tile_coding" if tiles else "")
+    header = title + (
+        f"Written by `{command} --n-trials {args.n_trials}`, commit {git_commit()}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {info['cpu']} ({info['usable_cores']} usable cores); "
         f"{len(jobs)} studies in {wall / 60:.1f} min, {args.workers} at a time. Each study: {args.n_trials} trials "
         f"of `sb3-ertsq sweep` (TPE after {args.n_startup_trials} random trials, median pruner over "
         f"{args.n_evaluations} evaluations), scored by the mean greedy return of {args.n_eval_episodes} episodes at "
-        "the end of the trial's budget. The best entries are in `sb3_ertsq/hyperparams/<algo>.yml`; a best trial's "
+        f"the end of the trial's budget. The best entries are in `{folder.relative_to(ROOT)}/<algo>.yml`; a best trial's "
         "return is the maximum of 30 noisy draws, so it overstates what the entry does on fresh seeds (next section)."
     )
     update_section(
-        DEFAULT_OUTPUT, "tuning", header + "\n\n" + body, "Classic control: gymnasium's MountainCar, Acrobot, CartPole"
+        DEFAULT_OUTPUT, section, header + "\n\n" + body, "Classic control: gymnasium's MountainCar, Acrobot, CartPole"
     )
 
 

@@ -43,10 +43,15 @@ def hyperparams_dirs() -> list[Path]:
     return found
 
 
-def default_hyperparams_file(algo: str) -> Path | None:
-    """The ``<algo>.yml`` of the first folder of :func:`hyperparams_dirs` that has one."""
+# Subfolders of the hyperparameter folders with entries for other settings than the top-level files' (e.g. the
+# tile-coded entries of ``tile_coding/<algo>.yml``)
+VARIANTS = ("tile_coding",)
+
+
+def default_hyperparams_file(algo: str, variant: str | None = None) -> Path | None:
+    """The ``<algo>.yml`` (``<variant>/<algo>.yml``) of the first folder of :func:`hyperparams_dirs` that has one."""
     for folder in hyperparams_dirs():
-        candidate = folder / f"{algo}.yml"
+        candidate = (folder if variant is None else folder / variant) / f"{algo}.yml"
         if candidate.is_file():
             return candidate
     return None

@@ -35,12 +35,21 @@ import yaml
 
 from sb3_ertsq.core.validation import shown
 from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
-from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, RESERVED, default_hyperparams_file, load_hyperparams, read_yaml
+from sb3_ertsq.experiment.hyperparams import (
+    EXTRA_KEYS,
+    RESERVED,
+    VARIANTS,
+    default_hyperparams_file,
+    load_hyperparams,
+    read_yaml,
+)
 from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 
 # SB3's DQN with rl-zoo3's tuned settings (sb3_ertsq.experiment.baselines), run as a reference beside ours.
 DQN = "dqn"
-SOURCES = ("yaml", "defaults")
+# where a method's settings come from: the env's entry of sb3_ertsq/hyperparams/<algo>.yml, of a variant's
+# sb3_ertsq/hyperparams/<variant>/<algo>.yml, or the constructor's defaults
+SOURCES = ("yaml", *(f"yaml/{variant}" for variant in VARIANTS), "defaults")
 SPEC_KEYS = ("name", "description", "seeds", "tuning_seeds", "envs", "methods", "reference", "final_episodes")
 ENV_KEYS = ("episodes", "steps", "max_episode_steps", "threshold", "evaluation_episodes", "settings")
 METHOD_KEYS = ("algo", "hyperparams", "overrides", "env_overrides", "label")
@@ -116,13 +125,16 @@ class MethodPlan:
     def settings(self, env: EnvPlan) -> dict[str, Any]:
         """The constructor keyword arguments of this method on ``env``, as written in YAML (schedules as mappings)."""
         base: dict[str, Any] = {}
-        if self.hyperparams == "yaml":
+        if self.hyperparams.startswith("yaml"):
+            if self.algo == DQN and self.hyperparams != "yaml":
+                raise ExperimentError(f"method {self.key!r}: dqn takes hyperparams yaml (rl-zoo3's settings) or defaults")
             if self.algo == DQN:
                 if env.env_id not in RL_ZOO3_DQN:
                     raise ExperimentError(f"method {self.key!r}: rl-zoo3's DQN settings have no entry for {env.env_id}")
                 base = copy.deepcopy(RL_ZOO3_DQN[env.env_id])
             else:
-                entry, notice = load_hyperparams(default_hyperparams_file(self.algo), env.env_id)
+                variant = self.hyperparams.partition("/")[2] or None
+                entry, notice = load_hyperparams(default_hyperparams_file(self.algo, variant), env.env_id)
                 if notice is not None:
                     raise ExperimentError(f"method {self.key!r}: {notice}; set hyperparams: defaults to use them")
                 base = {k: v for k, v in entry.items() if k not in EXTRA_KEYS}

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from sb3_ertsq.experiment.sweep.samplers import constructor_arguments
 from sb3_ertsq.experiment.sweep.settings import SweepSettings
 
 
@@ -39,7 +40,8 @@ def write_results(study: Any, settings: SweepSettings) -> None:
         write_plots(study, output)
     best = study.best_trial
     # rl-zoo3's layout: the policy first (python -m sb3_ertsq.zoo reads the file as it is)
-    entry = {"policy": "TabularPolicy", **(settings.fixed or {}), **best.params, "n_timesteps": settings.n_timesteps}
+    arguments = constructor_arguments(settings.fixed, best.params)
+    entry = {"policy": "TabularPolicy", **arguments, "n_timesteps": settings.n_timesteps}
     if settings.env_kwargs:
         entry["env_kwargs"] = settings.env_kwargs  # sb3-ertsq train and rl-zoo3 make the env with them
     metric = "minus the mean episode length" if settings.paper_metric else "the mean greedy return"

@@ -4,6 +4,7 @@ the search space of a sweep (rates log-uniform; the grid of discrete(·) searche
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -105,8 +106,28 @@ def sampled_names(algo: str) -> list[str]:
 
 
 def sample_params(trial: Any, algo: str, search: dict[str, list[Any]] | None = None) -> dict[str, Any]:
-    """``sample_<algo>_params(trial)`` plus one categorical choice per entry of ``search`` (``--search``)."""
+    """``sample_<algo>_params(trial)`` plus one categorical choice per entry of ``search`` (``--search``); a dotted
+    name (``policy_kwargs.representation_kwargs.tilings``) is a value inside a dict argument
+    (:func:`constructor_arguments`)."""
     params = SAMPLE_PARAMS[algo](trial)
     for name, choices in (search or {}).items():
         params[name] = trial.suggest_categorical(name, choices)
     return params
+
+
+def constructor_arguments(fixed: dict[str, Any] | None, params: dict[str, Any]) -> dict[str, Any]:
+    """The constructor arguments of a trial: the ``fixed`` ones with the trial's ``params`` over them, a dotted name
+    ``a.b.c`` setting ``c`` in the dict ``b`` in the dict argument ``a`` (made where the fixed ones have none)."""
+    arguments = copy.deepcopy(fixed or {})
+    for name, value in params.items():
+        *path, leaf = name.split(".")
+        target = arguments
+        for key in path:
+            inner = target.get(key)
+            if inner is None:
+                inner = target[key] = {}
+            elif not isinstance(inner, dict):
+                raise ValueError(f"{name}: {key} is {inner!r}, not a dict of arguments")
+            target = inner
+        target[leaf] = value
+    return arguments

@@ -67,6 +67,8 @@ class SweepSettings:
                 )
             if name in (self.fixed or {}):
                 raise ExperimentError(f"--search {name}: -p {name}=... fixes it for every trial; give one of the two")
+            if "." in name and not all(name.split(".")):
+                raise ExperimentError(f"--search {name}: a dotted name is argument.key[.key...], without empty parts")
             plain = (type(None), bool, int, float, str)
             if not isinstance(choices, list) or not choices or not all(isinstance(c, plain) for c in choices):
                 raise ExperimentError(

@@ -35,7 +35,7 @@ from sb3_ertsq.core.interrupts import CountedInterrupts, interrupts_received
 from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 from sb3_ertsq.experiment.sweep.journal import check_journal
 from sb3_ertsq.experiment.sweep.results import write_results
-from sb3_ertsq.experiment.sweep.samplers import sample_params
+from sb3_ertsq.experiment.sweep.samplers import constructor_arguments, sample_params
 from sb3_ertsq.experiment.sweep.settings import SweepSettings
 from sb3_ertsq.experiment.sweep.storage import Heartbeat, journal_path, rdb_storage, reap_dead_trials, resolve_storage
 
@@ -137,7 +137,7 @@ def trial_value(settings: SweepSettings, params: dict[str, Any], seed: int, tria
     import optuna
 
     env = settings.make_env() if settings.env_kwargs else settings.env
-    model = ALGORITHMS[settings.algo](env, seed=seed, **{**(settings.fixed or {}), **params})
+    model = ALGORITHMS[settings.algo](env, seed=seed, **constructor_arguments(settings.fixed, params))
     lengths = _Lengths()
 
     def score() -> float:
