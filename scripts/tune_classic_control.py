@@ -176,7 +176,7 @@ def searched(env_id: str, tiles: bool) -> str:
 
 
 def table(summaries: list[dict[str, Any]], tiles: bool = False) -> str:
-    names = (TILINGS, TILES, "initial_q_value") if tiles else ("bins",)
+    names: tuple[str, ...] = (TILINGS, TILES, "initial_q_value") if tiles else ("bins",)
     names += ("learning_rate", "gamma", "exploration_rate", "planning_steps")
     heading = "tilings, tiles, Q₀" if tiles else "bins"
     lines = []
