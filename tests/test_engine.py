@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from sb3_ertsq.experiment.engine import load_spec, pack, parse_spec, read_records, run_experiment
 from sb3_ertsq.experiment.engine.analysis import collect, compare, report_experiment
@@ -99,7 +100,7 @@ def test_settings_layer_the_source_the_env_the_method_and_its_env_overrides() ->
         (("algo: qlearning,", "algo: qlearnin,"), "methods.qlearning.algo must be one of"),
         (("reference: qlearning", "reference: ertsq"), "reference 'ertsq' is not one of the methods"),
         (("env_overrides: {CartPole-v1:", "env_overrides: {Acrobot-v1:"), "not among the spec's envs"),
-        (("hyperparams: defaults, label", "hyperparams: tuned, label"), "hyperparams must be one of yaml, defaults"),
+        (("hyperparams: defaults, label", "hyperparams: tuned, label"), "hyperparams must be one of yaml, yaml/tile_coding, defaults"),
         (("threshold: 1900", "threshold: -3"), "threshold must be a number > 0"),
         (("CartPole-v1: {steps: 600,", "CartPole-v1: {steps: 600, threshold: 9,"), "needs an episode budget"),
         (("MountainCarEnv-v0: {", "NoSuchEnv-v0: {"), "NoSuchEnv"),
@@ -122,6 +123,24 @@ def test_a_method_without_a_yaml_entry_for_an_env_is_refused_when_the_spec_is_re
                 "CartPole-v1: {planning", "Pendulum-v1: {planning"
             )
         )
+
+
+def test_a_variant_source_reads_the_variant_folder_of_the_hyperparameter_files(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "tile_coding").mkdir()
+    tiles = {"representation": "tile_coding", "representation_kwargs": {"tilings": 4}}
+    entry = {
+        "CartPole-v1": {"policy": "TabularPolicy", "gamma": 0.97, "policy_kwargs": tiles, "n_timesteps": 9},
+        "MountainCarEnv-v0": {"gamma": 0.9},
+    }
+    (tmp_path / "tile_coding" / "qlearning.yml").write_text(yaml.safe_dump(entry))
+    monkeypatch.setenv("SB3_ERTSQ_HYPERPARAMS", str(tmp_path))
+    text = TINY.replace("hyperparams: defaults, label: Q-learning", "hyperparams: yaml/tile_coding, label: Q-learning")
+    spec = parse_spec(text)
+    settings = spec.methods["qlearning"].settings(spec.envs["CartPole-v1"])
+    assert settings["gamma"] == 0.97 and settings["policy_kwargs"] == tiles and "n_timesteps" not in settings
+    assert spec.methods["qlearning"].settings(spec.envs["MountainCarEnv-v0"])["gamma"] == 0.9
 
 
 def test_narrowing_keeps_the_first_seeds_and_the_named_methods_and_envs() -> None:

@@ -35,6 +35,7 @@ from sb3_ertsq.experiment.sweep import (
     sampled_names,
     trial_value,
 )
+from sb3_ertsq.experiment.sweep.samplers import constructor_arguments
 from sb3_ertsq.experiment.sweep.study import STUDY_SETTINGS_ATTR
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,9 +222,41 @@ def test_search_adds_a_categorical_parameter_that_lands_in_the_best_entry(tmp_pa
     assert entry["bins"] == study.best_trial.params["bins"] and entry["bounds"][1] == [2.4, 3, 0.21, 3.5]
 
 
+def test_a_dotted_search_name_sets_a_value_inside_a_dict_argument(tmp_path):
+    """``--search policy_kwargs.representation_kwargs.tilings=[2, 4]`` with ``-p policy_kwargs=...``: each trial's
+    model has the drawn tilings, and the best entry nests them where the constructor takes them."""
+    tilings = "policy_kwargs.representation_kwargs.tilings"
+    args = ["sweep", "--algo", "qlearning", "--env", "MountainCar-v0", "--n-timesteps", "1000", "--n-evaluations", "1"]
+    args += ["--output-dir", str(tmp_path), "--n-trials", "3", "--sampler", "random", "--search", f"{tilings}=[2, 4]"]
+    args += ["-p", "policy_kwargs={representation: tile_coding, representation_kwargs: {tiles: 5}}"]
+    assert main(args) == 0
+    study = optuna.load_study(study_name="qlearning_MountainCar-v0", storage=journal(tmp_path / "study.log"))
+    assert {t.params[tilings] for t in study.get_trials()} <= {2, 4}
+    entry = yaml.safe_load((tmp_path / "qlearning.yml").read_text())["MountainCar-v0"]
+    assert entry["policy_kwargs"] == {
+        "representation": "tile_coding",
+        "representation_kwargs": {"tiles": 5, "tilings": study.best_trial.params[tilings]},
+    }
+    assert tilings not in entry
+
+
+def test_constructor_arguments_nest_dotted_names_without_touching_the_fixed_ones():
+    fixed = {"bins": 6, "policy_kwargs": {"representation": "tile_coding"}}
+    arguments = constructor_arguments(fixed, {"policy_kwargs.representation_kwargs.tilings": 8, "gamma": 0.9})
+    assert arguments == {
+        "bins": 6,
+        "gamma": 0.9,
+        "policy_kwargs": {"representation": "tile_coding", "representation_kwargs": {"tilings": 8}},
+    }
+    assert fixed == {"bins": 6, "policy_kwargs": {"representation": "tile_coding"}}
+    with pytest.raises(ValueError, match="bins.x: bins is 6, not a dict of arguments"):
+        constructor_arguments(fixed, {"bins.x": 1})
+
+
 @pytest.mark.parametrize(
     ("search", "fixed", "message"),
     [
+        ({"policy_kwargs..tilings": [2]}, None, "a dotted name is argument.key"),
         ({"gamma": [0.9, 0.99]}, None, "searches gamma already"),
         ({"bins": [4, 6]}, {"bins": 6}, "-p bins=... fixes it"),
         ({"bins": 6}, None, "non-empty list"),
