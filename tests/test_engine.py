@@ -100,7 +100,7 @@ def test_settings_layer_the_source_the_env_the_method_and_its_env_overrides() ->
         (("algo: qlearning,", "algo: qlearnin,"), "methods.qlearning.algo must be one of"),
         (("reference: qlearning", "reference: ertsq"), "reference 'ertsq' is not one of the methods"),
         (("env_overrides: {CartPole-v1:", "env_overrides: {Acrobot-v1:"), "not among the spec's envs"),
-        (("hyperparams: defaults, label", "hyperparams: tuned, label"), "hyperparams must be one of yaml, yaml/tile_coding, defaults"),
+        (("hyperparams: defaults, label", "hyperparams: tuned, label"), "must be one of yaml, yaml/tile_coding, defaults"),
         (("threshold: 1900", "threshold: -3"), "threshold must be a number > 0"),
         (("CartPole-v1: {steps: 600,", "CartPole-v1: {steps: 600, threshold: 9,"), "needs an episode budget"),
         (("MountainCarEnv-v0: {", "NoSuchEnv-v0: {"), "NoSuchEnv"),

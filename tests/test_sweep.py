@@ -249,7 +249,7 @@ def test_constructor_arguments_nest_dotted_names_without_touching_the_fixed_ones
         "policy_kwargs": {"representation": "tile_coding", "representation_kwargs": {"tilings": 8}},
     }
     assert fixed == {"bins": 6, "policy_kwargs": {"representation": "tile_coding"}}
-    with pytest.raises(ValueError, match="bins.x: bins is 6, not a dict of arguments"):
+    with pytest.raises(ValueError, match=r"bins\.x: bins is 6, not a dict of arguments"):
         constructor_arguments(fixed, {"bins.x": 1})
 
 
