@@ -14,7 +14,7 @@ and the page gets a table of the studies.
     python scripts/tune_classic_control.py --representation tile_coding   # Q by tile coding (docs/classic-control.md)
 
 With ``--representation tile_coding`` Q is tile-coded (``policy_kwargs``) for the algorithms that learn with it
-(QLearning, TreeDynaQ, ERTSQ), the tilings and tiles are searched in place of the bins (:data:`TILE_SEARCH`, the
+(QLearning, ERQLearning, TreeDynaQ, ERTSQ), the tilings and tiles are searched in place of the bins (:data:`TILE_SEARCH`, the
 grid fixed at :data:`TILE_CODING_BINS` for what it still indexes: ΔQ and the plan counts), and so is the
 initial value of Q (optimism: the book's MountainCar explores with Q = 0 under rewards of -1, ε = 0); the best
 entries go to ``sb3_ertsq/hyperparams/tile_coding/<algo>.yml``.
@@ -53,8 +53,8 @@ ENVS: dict[str, dict[str, Any]] = {
     "CartPole-v1": {"budget": 50_000, "grid": {"bounds": ([-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5])}},
 }
 ALGOS = ("qlearning", "erqlearning", "dynaq", "treedynaq", "ertsq")
-# the algorithms that learn with tile coding (DynaQ's and ERQLearning's tables hold cells)
-TILE_ALGOS = ("qlearning", "treedynaq", "ertsq")
+# the algorithms that learn with tile coding (DynaQ's table holds cells)
+TILE_ALGOS = ("qlearning", "erqlearning", "treedynaq", "ertsq")
 TILINGS = "policy_kwargs.representation_kwargs.tilings"
 TILES = "policy_kwargs.representation_kwargs.tiles"
 # tile coding's search per env: k tilings, intervals per dimension of one tiling, Q's initial value (0 is optimistic

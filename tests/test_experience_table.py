@@ -14,6 +14,11 @@ from hypothesis import strategies as st
 from sb3_ertsq.core.rng import randint, seed_state
 from sb3_ertsq.er_q_learning.er_q_learning import table_replay
 from sb3_ertsq.models.experience_table import ExperienceTable, table_add, table_sample
+from sb3_ertsq.representation.uniform_grid import UniformGrid
+
+# replay reads Q at the cells on the grid (of any size: its cells are not looked up) and stores no states
+GRID = UniformGrid(2, [0.0], [1.0]).kernel()
+NO_POINTS = np.zeros((0, 2, 1))
 
 # Rewards from a small set so that ties are frequent.
 experiences = st.lists(
@@ -98,7 +103,7 @@ def test_sampling_an_empty_table_draws_nothing() -> None:
     before = rng.copy()
     q = np.ones((3, 2))
     assert table_sample(table.struct(), rng) == -1
-    assert table_replay(q, table.struct(), 5, 0.5, 0.9, rng) == 0.0
+    assert table_replay(GRID, q, table.struct(), NO_POINTS, 5, 0.5, 0.9, rng) == 0.0
     assert np.array_equal(rng, before) and np.all(q == 1.0)
 
 
@@ -110,7 +115,7 @@ def test_replay_is_eq3_on_uniform_draws() -> None:
     q_reference = np.random.default_rng(0).normal(size=(3, 2))
     q = q_reference.copy()
     rng_reference = rng.copy()
-    total = table_replay(q, table.struct(), 25, 0.3, 0.8, rng)
+    total = table_replay(GRID, q, table.struct(), NO_POINTS, 25, 0.3, 0.8, rng)
     expected_total = 0.0
     for _ in range(25):
         s, a, s_next, r, terminal = table.experience(table_sample(table.struct(), rng_reference))
@@ -130,17 +135,17 @@ def test_replay_terminal_drops_bootstrap() -> None:
         table = ExperienceTable(2, "time")
         table.add(0, 0, 1, 1.0, terminal)
         q = np.array([[0.0, 0.0], [4.0, 2.0]])
-        assert table_replay(q, table.struct(), 1, 0.5, 0.5, seed_state(0)) == expected_td
+        assert table_replay(GRID, q, table.struct(), NO_POINTS, 1, 0.5, 0.5, seed_state(0)) == expected_td
         assert q[0, 0] == expected_q
 
 
 @nb.njit  # not cached: a cached caller would keep a mutated callee's old code (the mutation check)
-def _kernel(q: np.ndarray, table: Any, rng: np.ndarray, n_steps: int) -> float:
+def _kernel(grid: Any, points: np.ndarray, q: np.ndarray, table: Any, rng: np.ndarray, n_steps: int) -> float:
     total = 0.0
     for _ in range(n_steps):
         s, a = randint(rng, q.shape[0]), randint(rng, q.shape[1])
         table_add(table, s, a, (s + 1) % q.shape[0], 1.0 if s == 0 else 0.0, s == 0)
-        total += table_replay(q, table, 5, 0.5, 0.9, rng)
+        total += table_replay(grid, q, table, points, 5, 0.5, 0.9, rng)
         table_sample(table, rng)
     return total
 
@@ -150,7 +155,7 @@ def test_callable_from_njit_and_round_trip(replacement: str) -> None:
     """The njit functions compose inside another njit kernel; from_arrays of copies continues bit-identically."""
     table = ExperienceTable(16, replacement)
     q, rng = np.zeros((6, 2)), seed_state(5)
-    _kernel(q, table.struct(), rng, 50)
+    _kernel(GRID, NO_POINTS, q, table.struct(), rng, 50)
     transitions, rewards, heap, counters = (array.copy() for array in table.arrays().values())
     restored = ExperienceTable.from_arrays(
         {"transitions": transitions, "rewards": rewards, "heap": heap, "counters": counters},
@@ -161,8 +166,8 @@ def test_callable_from_njit_and_round_trip(replacement: str) -> None:
     )
     assert restored.replacement == replacement and restored.size == 16 and restored.n_added == 50
     q_copy, rng_copy = q.copy(), rng.copy()
-    _kernel(q, table.struct(), rng, 30)
-    _kernel(q_copy, restored.struct(), rng_copy, 30)
+    _kernel(GRID, NO_POINTS, q, table.struct(), rng, 30)
+    _kernel(GRID, NO_POINTS, q_copy, restored.struct(), rng_copy, 30)
     for original, copy in zip(table.arrays().values(), restored.arrays().values(), strict=True):
         assert np.array_equal(original, copy)
     assert np.array_equal(q, q_copy)

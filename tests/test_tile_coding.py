@@ -147,9 +147,8 @@ def test_the_representation_is_chosen_by_name_and_checked_where_the_algorithm_is
         QLearning("MazeEnv-v0", policy_kwargs={"net_arch": [64]})
     with pytest.raises(ValueError, match="the grid representation takes no representation_kwargs"):
         QLearning("MazeEnv-v0", policy_kwargs={"representation": "grid", "representation_kwargs": {"tilings": 2}})
-    for cls in (DynaQ, ERQLearning):
-        with pytest.raises(ValueError, match=rf"{cls.__name__} learns with the representations \['grid'\]"):
-            cls("MazeEnv-v0", policy_kwargs=TILES)
+    with pytest.raises(ValueError, match=r"DynaQ learns with the representations \['grid'\]"):
+        DynaQ("MazeEnv-v0", policy_kwargs=TILES)
 
 
 def test_initial_q_value_is_every_untouched_q_value() -> None:
@@ -159,7 +158,7 @@ def test_initial_q_value_is_every_untouched_q_value() -> None:
     assert model.policy.q_table.shape == (4 * 7 * 7, 3)
 
 
-TILE_ALGORITHMS = [QLearning, ERTSQ, TreeDynaQ, PrioritizedERTSQ]
+TILE_ALGORITHMS = [QLearning, ERQLearning, ERTSQ, TreeDynaQ, PrioritizedERTSQ]
 
 
 @pytest.mark.parametrize("cls", TILE_ALGORITHMS)
@@ -180,6 +179,21 @@ def test_every_tree_and_q_learning_algorithm_learns_with_tile_coding_and_saves_i
     # the greedy action is the argmax of the summed tiles
     expected = np.argmax(model.policy.action_values(points, np.zeros(50, dtype=np.int64)), axis=1)
     assert np.array_equal(model.predict(points, deterministic=True)[0], expected)
+
+
+def test_experience_replay_replays_the_stored_states_through_the_tiles() -> None:
+    model = ERQLearning("MountainCarEnv-v0", seed=2, policy_kwargs=TILES, buffer_size=50, planning_steps=3)
+    model.learn(120)
+    points = model.learner_state.view("table_points")
+    table = model.experience_table
+    assert points.shape == (50, 2, 2) and table.size == 50
+    # each slot holds its experience's states, whose cells are the slot's cells
+    slots = table.transitions
+    assert np.array_equal(model.grid.cells(points[:, 0]), slots[:, 0]) and np.array_equal(
+        model.grid.cells(points[:, 1]), slots[:, 2]
+    )
+    # the grid stores no states
+    assert "table_points" not in dict(ERQLearning("MountainCarEnv-v0").learner_state.named_buffers())
 
 
 def test_a_tile_coded_policy_reads_the_state_not_the_cell() -> None:

@@ -16,6 +16,7 @@ from sb3_ertsq.common.kernels import (
     STAT_PLANNING_UPDATES,
     define_step_struct,
     next_actions,
+    q_update,
     q_update_cells,
     real_updates,
     step_fault,
@@ -38,6 +39,7 @@ from sb3_ertsq.models.experience_table import (
     ExperienceTable,
     table_add,
 )
+from sb3_ertsq.representation.base import reads_points
 from sb3_ertsq.representation.uniform_grid import Bounds
 
 # The hyperparameters er_q_learning_step reads (sb3_ertsq.core.records): N, β, γ, ε.
@@ -53,11 +55,22 @@ class ERQLearningArrays(structref.StructRefProxy):
     """The fields of one ERQLearning step: the step's (``STEP_FIELDS``) and the experience table (``table``)."""
 
 
-define_step_struct(ERQLearningArrays, ERQLearningArraysType, ("table",))
+# ``table_points`` (M, 2, d): i_t and i_{t+1} of each slot's experience, for a representation that reads Q at
+# points (tile coding); (0, 2, d) on the grid, whose updates read the cells alone
+define_step_struct(ERQLearningArrays, ERQLearningArraysType, ("table", "table_points"))
 
 
 @nb.njit(cache=True, error_model="numpy")
-def table_replay(q: np.ndarray, table: Any, n_updates: int, learning_rate: float, gamma: float, rng: np.ndarray) -> float:
+def table_replay(
+    representation: Any,
+    q: np.ndarray,
+    table: Any,
+    points: np.ndarray,
+    n_updates: int,
+    learning_rate: float,
+    gamma: float,
+    rng: np.ndarray,
+) -> float:
     """``n_updates`` eq. 3 updates of ``q`` from experiences drawn uniformly with replacement; returns the sum of |TD errors|.
 
     Each update draws one slot from ``rng`` (as :func:`~sb3_ertsq.models.experience_table.table_sample`); an empty
@@ -72,16 +85,15 @@ def table_replay(q: np.ndarray, table: Any, n_updates: int, learning_rate: float
     for _ in range(n_updates):
         slot = randint(rng, size)
         # eq. 3 on the stored experience; the target is r alone past a terminal state
-        td_error = q_update_cells(
-            q,
-            transitions[slot, COL_STATE],
-            transitions[slot, COL_ACTION],
-            rewards[slot],
-            transitions[slot, COL_NEXT_STATE],
-            transitions[slot, COL_TERMINAL] != 0,
-            learning_rate,
-            gamma,
-        )
+        s, a, s_next = transitions[slot, COL_STATE], transitions[slot, COL_ACTION], transitions[slot, COL_NEXT_STATE]
+        terminal = transitions[slot, COL_TERMINAL] != 0
+        if reads_points(representation):
+            point, next_point = points[slot, 0], points[slot, 1]
+            td_error = q_update(
+                representation, q, s, point, a, rewards[slot], s_next, next_point, terminal, learning_rate, gamma
+            )
+        else:
+            td_error = q_update_cells(q, s, a, rewards[slot], s_next, terminal, learning_rate, gamma)
         if td_error != td_error:
             # an update that would make Q non-finite: refused, and replay stops
             return math.nan
@@ -100,9 +112,15 @@ def er_q_learning_step(a: Any) -> int:
     real_updates(a, h)
     for k in range(a.cell.shape[0]):
         # store the experience; a full table drops by time or by reward [18]
-        table_add(a.table, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
+        slot = table_add(a.table, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
+        if slot >= 0 and reads_points(a.q_representation):
+            for d in range(a.state.shape[1]):
+                a.table_points[slot, 0, d] = a.state[k, d]
+                a.table_points[slot, 1, d] = a.next_state[k, d]
         # N replayed eq. 3 updates from uniformly drawn stored experiences
-        td_sum = table_replay(a.q, a.table, h.planning_steps, h.learning_rate, h.gamma, a.rng)
+        td_sum = table_replay(
+            a.q_representation, a.q, a.table, a.table_points, h.planning_steps, h.learning_rate, h.gamma, a.rng
+        )
         if not math.isfinite(td_sum):
             return NON_FINITE_PLANNING_UPDATE
         a.stats[STAT_PLANNING_TD] += td_sum
@@ -147,8 +165,6 @@ class ERQLearning(TabularAlgorithm):
     """
 
     step_struct = ERQLearningArrays
-    # its experience table holds the cells of transitions, not their states: Q on the grid alone
-    q_representations = ("grid",)
     hyperparameter_record = HYPERPARAMETERS
 
     def __init__(
@@ -205,6 +221,22 @@ class ERQLearning(TabularAlgorithm):
     def _component_specs(self) -> dict[str, tuple[type[ModelComponent], dict[str, Any]]]:
         config = {"buffer_size": self.buffer_size, "replacement": self.replacement}
         return {"table": (ExperienceTable, {**config, "n_cells": self.grid.n_cells, "n_actions": self.n_actions})}
+
+    def _stores_points(self) -> bool:
+        return self.q_representation().reads_points
+
+    def _setup_learner_state(self) -> None:
+        # the experiences' states, for a representation that reads Q at them (tile coding); the grid needs none
+        if self._stores_points():
+            self.learner_state.add("table_points", np.zeros((self.buffer_size, 2, self.grid.n_dims)))
+
+    def _other_array_bytes(self) -> dict[str, int]:
+        if not self._stores_points():
+            return {}
+        return {f"the experiences' states (buffer_size={self.buffer_size} x 2 x d)": 16 * self.buffer_size * self.grid.n_dims}
+
+    def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
+        return {} if self._stores_points() else {"table_points": np.zeros((0, 2, self.grid.n_dims))}
 
     @property
     def experience_table(self) -> ExperienceTable:

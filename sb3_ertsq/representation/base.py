@@ -19,6 +19,7 @@ point i (a partition uses the cell, which the env already computed; tile coding 
 - :func:`q_value` ``(representation, q, cell, point, action)``: Q(s, a);
 - :func:`q_values` ``(representation, q, cell, point, out)``: Q(s, ·) into ``out`` (A,);
 - :func:`q_max` ``(representation, q, cell, point)``: max_a Q(s, a), the bootstrap of eq. 3;
+- :func:`reads_points` ``(representation)``: whether they read the point at all (the grid does not);
 - :func:`q_adjust` ``(representation, q, cell, point, action, current, step)``: Q(s, a) <- ``current`` + ``step``
   where ``current`` is Q(s, a) as :func:`q_value` read it (one entry on a partition; the semi-gradient step spread
   over the active rows for an overlapping code).
@@ -65,6 +66,12 @@ def q_adjust(
     raise NotImplementedError("q_adjust runs in compiled code only")
 
 
+def reads_points(representation: Any) -> bool:
+    """Whether the Q-functions above read the point (True) or the cell alone (False): a constant of the
+    representation's type, so that a model storing cells need not store points for the grid (compiled code)."""
+    raise NotImplementedError("reads_points runs in compiled code only; from Python use Representation.reads_points")
+
+
 class Representation(ABC):
     """Observations -> table rows: what every table of an algorithm is indexed by (module docstring)."""
 
@@ -90,6 +97,11 @@ class Representation(ABC):
     @abstractmethod
     def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The active rows of each point of ``points`` (n, d) and their weights: int64 and float64 arrays (n, n_active)."""
+
+    @property
+    def reads_points(self) -> bool:
+        """Whether Q is read at a state's point (tile coding) rather than at its grid cell alone (the grid)."""
+        return True
 
     def initial_weight(self, initial_q_value: float) -> float:
         """The value of every table entry for which an untouched Q(s, a) is ``initial_q_value`` (a partition: itself)."""

@@ -31,7 +31,16 @@ from numba.core.extending import overload
 from numba.experimental import structref
 
 from sb3_ertsq.core.structs import StructType, define_struct, make_struct
-from sb3_ertsq.representation.base import Representation, active_rows, q_adjust, q_max, q_value, q_values, row_of
+from sb3_ertsq.representation.base import (
+    Representation,
+    active_rows,
+    q_adjust,
+    q_max,
+    q_value,
+    q_values,
+    reads_points,
+    row_of,
+)
 from sb3_ertsq.representation.uniform_grid import MAX_CELLS, normalize_bins
 
 # ``meta`` slots of the compiled tile coding
@@ -213,6 +222,17 @@ def _tiles_q_adjust(representation: Any, q: Any, cell: Any, point: Any, action: 
         share = step / coded.shape[0]
         for j in range(coded.shape[0]):
             q[coded[j], action] += share
+
+    return impl
+
+
+@overload(reads_points, inline="always")
+def _tiles_reads_points(representation: Any) -> Any:
+    if not isinstance(representation, TileCodingArraysType):
+        return None
+
+    def impl(representation: Any) -> bool:
+        return True
 
     return impl
 

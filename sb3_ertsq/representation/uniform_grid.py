@@ -19,7 +19,16 @@ from numba.core.extending import overload
 from numba.experimental import structref
 
 from sb3_ertsq.core.structs import StructType, define_struct, make_struct
-from sb3_ertsq.representation.base import Representation, active_rows, q_adjust, q_max, q_value, q_values, row_of
+from sb3_ertsq.representation.base import (
+    Representation,
+    active_rows,
+    q_adjust,
+    q_max,
+    q_value,
+    q_values,
+    reads_points,
+    row_of,
+)
 
 # A grid's (low, high) bounds, as the algorithms' ``bounds`` argument takes them
 Bounds = tuple[Sequence[float] | np.ndarray, Sequence[float] | np.ndarray]
@@ -137,6 +146,17 @@ def _grid_q_adjust(representation: Any, q: Any, cell: Any, point: Any, action: A
     return impl
 
 
+@overload(reads_points, inline="always")
+def _grid_reads_points(representation: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any) -> bool:
+        return False
+
+    return impl
+
+
 class UniformGrid(Representation):
     """A uniform grid of ``bins[d]`` cells over ``[low[d], high[d]]`` in each dimension d.
 
@@ -188,6 +208,10 @@ class UniformGrid(Representation):
     def rows(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cells = self.cells(points)
         return cells[:, None], np.ones((cells.size, 1))
+
+    @property
+    def reads_points(self) -> bool:
+        return False
 
     def action_values(self, q: np.ndarray, points: np.ndarray, cells: np.ndarray) -> np.ndarray:
         return q[cells]
