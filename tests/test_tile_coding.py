@@ -141,7 +141,9 @@ def test_bad_tile_coding_arguments_are_refused_naming_them(kwargs: dict, error: 
 
 
 def test_the_representation_is_chosen_by_name_and_checked_where_the_algorithm_is_built() -> None:
-    with pytest.raises(ValueError, match=r"unknown representation 'tiles'; allowed: \['grid', 'tile_coding'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown representation 'tiles'; allowed: \['grid', 'tile_coding', 'tree_partition'\]"
+    ):
         QLearning("MazeEnv-v0", policy_kwargs={"representation": "tiles"})
     with pytest.raises(ValueError, match=r"takes the policy_kwargs \['representation', 'representation_kwargs'\]"):
         QLearning("MazeEnv-v0", policy_kwargs={"net_arch": [64]})

@@ -64,7 +64,7 @@ from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.representation.base import Representation
 from sb3_ertsq.representation.discrete_spaces import is_discrete_space, observation_points
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
-from sb3_ertsq.representation.factory import REPRESENTATIONS, check_policy_kwargs, make_representation
+from sb3_ertsq.representation.factory import check_policy_kwargs, make_representation
 from sb3_ertsq.representation.uniform_grid import Bounds, UniformGrid
 from sb3_ertsq.vec_env.env_util import make_discretized_vec_env
 from sb3_ertsq.vec_env.transitions import TransitionSource, VecEnvTransitions
@@ -108,8 +108,9 @@ class TabularAlgorithm(BaseAlgorithm):
     # the StructRef of the step kernel's fields (sb3_ertsq.core.structs) and the record of its hyperparameters
     # (sb3_ertsq.core.records)
     step_struct: ClassVar[type]
-    # the Q representations the algorithm can learn with (sb3_ertsq.representation.factory)
-    q_representations: ClassVar[tuple[str, ...]] = REPRESENTATIONS
+    # the Q representations the algorithm can learn with (sb3_ertsq.representation.factory; the tree's partition is
+    # the tree methods')
+    q_representations: ClassVar[tuple[str, ...]] = ("grid", "tile_coding")
     # whether the algorithm's model learns on the continuous state (the tree methods': discrete spaces are refused)
     models_continuous_state: ClassVar[bool] = False
     hyperparameter_record: ClassVar[np.dtype]
@@ -251,6 +252,7 @@ class TabularAlgorithm(BaseAlgorithm):
             grid_low=self._grid_low,
             grid_high=self._grid_high,
             initial_q_value=self.initial_q_value,
+            q_representation=self.q_representation(),
             **self.policy_kwargs,
         )
         self.learner_state = ArrayBank()
@@ -266,6 +268,7 @@ class TabularAlgorithm(BaseAlgorithm):
             # the algorithm's view of the component: the same object over the live buffers, validated at load
             live = {name: self._array(f"{prefix}_{name}") for name in kind.ARRAY_NAMES}
             self._components[prefix] = kind.from_arrays(live, copy=False, validate=False, **config)
+        self._bind_representation()
         self._transient_reset()
         self._predict_rng = np.random.default_rng(self.seed)
 
@@ -276,6 +279,9 @@ class TabularAlgorithm(BaseAlgorithm):
 
     def _setup_learner_state(self) -> None:
         """Register the subclass's other learned arrays on ``self.learner_state``."""
+
+    def _bind_representation(self) -> None:
+        """Bind the Q representation to the live model arrays it reads (the tree's partition; none by default)."""
 
     def _place_arrays(self) -> None:
         """Move the learned arrays where they must live (the tree methods' planner process: shared memory)."""

@@ -71,6 +71,8 @@ class TabularPolicy(BasePolicy):
     :param representation: how Q is represented (:mod:`sb3_ertsq.representation.factory`): ``"grid"``, one value
         per cell and action, or ``"tile_coding"``
     :param representation_kwargs: the representation's arguments (tile coding: ``tilings``, ``tiles``, ``size``)
+    :param q_representation: the representation itself, where the algorithm builds it (the tree's partition);
+        None builds ``representation`` from its name
     """
 
     def __init__(
@@ -83,13 +85,18 @@ class TabularPolicy(BasePolicy):
         initial_q_value: float = 0.0,
         representation: str = "grid",
         representation_kwargs: dict[str, Any] | None = None,
+        q_representation: Representation | None = None,
     ) -> None:
         super().__init__(observation_space, action_space)
         self.grid = UniformGrid(grid_bins, grid_low, grid_high)
         self.initial_q_value = float(initial_q_value)
         self.representation = representation
         self.representation_kwargs = None if representation_kwargs is None else dict(representation_kwargs)
-        self.q_representation = make_representation(representation, self.representation_kwargs, self.grid)
+        self.q_representation = (
+            make_representation(representation, self.representation_kwargs, self.grid)
+            if q_representation is None
+            else q_representation
+        )
         self.n_actions = int(action_space.n)
         self.arrays = ArrayBank()
         initial = self.q_representation.initial_weight(self.initial_q_value)
@@ -109,6 +116,8 @@ class TabularPolicy(BasePolicy):
 
     def save(self, path: str) -> None:
         """Save the policy alone (its constructor arguments and Q-table), as JSON and arrays: no pickles."""
+        if self.representation == "tree_partition":
+            raise ValueError("a policy on the tree's partition needs the tree: save the model (model.save) instead")
         arguments = self._get_constructor_parameters()
         data = {
             "policy": type(self).__name__,

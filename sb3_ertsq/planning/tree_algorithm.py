@@ -26,11 +26,14 @@ from sb3_ertsq.models.tree.layout import N_PARAMS_FIXED, SPLIT_RULES
 from sb3_ertsq.models.tree.model import TreeModel
 from sb3_ertsq.planning.process.planner import PlannerProcess
 from sb3_ertsq.planning.process.session import PlannerSession
+from sb3_ertsq.planning.tree_partition import TreePartition
 from sb3_ertsq.planning.tree_planning import (
     HYPERPARAMETERS,
     TreePlanningArrays,
     tree_planning_step,
 )
+from sb3_ertsq.representation.base import Representation
+from sb3_ertsq.representation.factory import REPRESENTATIONS
 from sb3_ertsq.representation.uniform_grid import Bounds
 from sb3_ertsq.vec_env.transitions import TransitionSource
 from sb3_ertsq.vec_env.util import describe_env
@@ -95,6 +98,7 @@ class TreeModelAlgorithm(TabularAlgorithm):
     models_continuous_state: ClassVar[bool] = True  # the tree splits the continuous state: discrete spaces refused
     # where this class can plan (PrioritizedERTSQ: inline only)
     planner_modes: tuple[str, ...] = PLANNER_MODES
+    q_representations = REPRESENTATIONS
 
     def __init__(
         self,
@@ -173,6 +177,26 @@ class TreeModelAlgorithm(TabularAlgorithm):
             device=device,
             _init_setup_model=_init_setup_model,
         )
+
+    def q_representation(self) -> Representation:
+        kwargs = self.policy_kwargs or {}
+        if kwargs.get("representation") != "tree_partition":
+            return super().q_representation()
+        if kwargs.get("representation_kwargs"):
+            given = kwargs["representation_kwargs"]
+            raise ValueError(f"the tree partition takes no representation_kwargs (max_leaves sizes it), got {given}")
+        if self.planner != "inline":
+            raise ValueError(
+                f"Q on the tree's partition needs planner='inline' (a planner process changes the partition while the "
+                f"learner reads it), got planner={self.planner!r}"
+            )
+        return TreePartition(self.max_leaves, self.grid.n_dims)
+
+    def _bind_representation(self) -> None:
+        representation = self.policy.q_representation
+        if isinstance(representation, TreePartition):
+            tree = self._component("tree", TreeModel)
+            representation.bind(tree.node_int, tree.node_float)
 
     def _tree_config(self) -> dict[str, Any]:
         grid = self.grid

@@ -35,10 +35,10 @@ from sb3_ertsq.core.rng import randint
 from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.models.state_memory import N_SEEN, state_memory_draw, state_memory_record
 from sb3_ertsq.models.tree.kernels import tree_count_planning, tree_descend, tree_predict_next
-from sb3_ertsq.models.tree.layout import PLAN_COUNT, PLAN_COUNT_A
+from sb3_ertsq.models.tree.layout import N_NODES, PLAN_COUNT, PLAN_COUNT_A
 from sb3_ertsq.models.tree.split import tree_insert
 from sb3_ertsq.planning.action_selection import select_action
-from sb3_ertsq.representation.base import q_value, row_of
+from sb3_ertsq.representation.base import q_refine, q_value, row_of
 
 # planning_action: the action of Algorithm 4, step 3
 RANDOM_ACTION = 0  # tree-based Dyna-Q (ref. [27]): uniformly random
@@ -107,8 +107,11 @@ def learn_transition(a: Any, state: np.ndarray, action: int, next_state: np.ndar
     if row >= 0 and a.recorded_states.meta[N_SEEN] != n_seen:
         # a new state in this row: its leaf is found again from the root
         a.leaf_cache[row] = 0
-    # Update-TreeModel (Algorithm 3)
+    # Update-TreeModel (Algorithm 3); a split gives the new leaves their Q rows where Q is the tree's partition
+    n_nodes = a.tree.meta[N_NODES]
     tree_insert(a.tree, state, action, next_state, reward, terminated)
+    if a.tree.meta[N_NODES] != n_nodes:
+        q_refine(a.q_representation, a.q, n_nodes, a.tree.meta[N_NODES])
     return row
 
 

@@ -20,6 +20,8 @@ point i (a partition uses the cell, which the env already computed; tile coding 
 - :func:`q_values` ``(representation, q, cell, point, out)``: Q(s, ·) into ``out`` (A,);
 - :func:`q_max` ``(representation, q, cell, point)``: max_a Q(s, a), the bootstrap of eq. 3;
 - :func:`reads_points` ``(representation)``: whether they read the point at all (the grid does not);
+- :func:`q_refine` ``(representation, q, first_new, n_nodes)``: the tree model split, adding nodes; the tree's
+  partition (``sb3_ertsq.planning.tree_partition``) gives the new leaves their parent's values, others do nothing;
 - :func:`q_adjust` ``(representation, q, cell, point, action, current, step)``: Q(s, a) <- ``current`` + ``step``
   where ``current`` is Q(s, a) as :func:`q_value` read it (one entry on a partition; the semi-gradient step spread
   over the active rows for an overlapping code).
@@ -64,6 +66,12 @@ def q_adjust(
 ) -> None:
     """Q(s, a) <- ``current`` + ``step``, ``current`` being Q(s, a) as read by :func:`q_value` (compiled code)."""
     raise NotImplementedError("q_adjust runs in compiled code only")
+
+
+def q_refine(representation: Any, q: np.ndarray, first_new: int, n_nodes: int) -> None:
+    """The model's partition gained the nodes ``first_new .. n_nodes - 1``: give their rows their values (a
+    representation that is not the model's partition does nothing; compiled code)."""
+    raise NotImplementedError("q_refine runs in compiled code only")
 
 
 def reads_points(representation: Any) -> bool:

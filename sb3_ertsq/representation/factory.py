@@ -3,7 +3,9 @@
 - ``"grid"`` (the default): one Q-value per cell of discrete(·), the paper's tables (no ``representation_kwargs``);
 - ``"tile_coding"``: :class:`~sb3_ertsq.representation.tile_coding.TileCoding` over the grid's bounds, with
   ``representation_kwargs`` ``tilings`` (k, default 8), ``tiles`` (intervals per dimension of one tiling; default the
-  grid's ``bins``) and ``size`` (hash into this many rows; default None, exact).
+  grid's ``bins``) and ``size`` (hash into this many rows; default None, exact);
+- ``"tree_partition"``: Q per leaf of the tree model (``sb3_ertsq.planning.tree_partition``), for the tree methods,
+  which build it (no ``representation_kwargs``: the tree's ``max_leaves`` sizes it).
 
 The grid itself stays: the models (the Dyna table, ΔQ and the plan counts of eq. 13, the experience table's cells)
 are indexed by its cells whatever represents Q.
@@ -17,7 +19,7 @@ from sb3_ertsq.representation.base import Representation
 from sb3_ertsq.representation.tile_coding import TileCoding
 from sb3_ertsq.representation.uniform_grid import UniformGrid
 
-REPRESENTATIONS = ("grid", "tile_coding")
+REPRESENTATIONS = ("grid", "tile_coding", "tree_partition")
 TILE_CODING_KWARGS = ("tilings", "tiles", "size")
 DEFAULT_TILINGS = 8
 
@@ -42,6 +44,8 @@ def make_representation(name: str, kwargs: dict[str, Any] | None, grid: UniformG
             high=grid.high,
             size=kwargs.get("size"),
         )
+    if name == "tree_partition":
+        raise ValueError("the tree partition is built by the tree methods (ERTSQ, TreeDynaQ, PrioritizedERTSQ)")
     raise ValueError(f"unknown representation {name!r}; allowed: {list(REPRESENTATIONS)}")
 
 

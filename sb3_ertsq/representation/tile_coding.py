@@ -36,6 +36,7 @@ from sb3_ertsq.representation.base import (
     active_rows,
     q_adjust,
     q_max,
+    q_refine,
     q_value,
     q_values,
     reads_points,
@@ -222,6 +223,17 @@ def _tiles_q_adjust(representation: Any, q: Any, cell: Any, point: Any, action: 
         share = step / coded.shape[0]
         for j in range(coded.shape[0]):
             q[coded[j], action] += share
+
+    return impl
+
+
+@overload(q_refine, inline="always")
+def _tiles_q_refine(representation: Any, q: Any, first_new: Any, n_nodes: Any) -> Any:
+    if not isinstance(representation, TileCodingArraysType):
+        return None
+
+    def impl(representation: Any, q: Any, first_new: Any, n_nodes: Any) -> None:
+        pass  # not the model's partition: a split changes nothing here
 
     return impl
 

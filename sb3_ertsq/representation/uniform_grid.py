@@ -24,6 +24,7 @@ from sb3_ertsq.representation.base import (
     active_rows,
     q_adjust,
     q_max,
+    q_refine,
     q_value,
     q_values,
     reads_points,
@@ -142,6 +143,17 @@ def _grid_q_adjust(representation: Any, q: Any, cell: Any, point: Any, action: A
 
     def impl(representation: Any, q: Any, cell: Any, point: Any, action: Any, current: Any, step: Any) -> None:
         q[cell, action] = current + step
+
+    return impl
+
+
+@overload(q_refine, inline="always")
+def _grid_q_refine(representation: Any, q: Any, first_new: Any, n_nodes: Any) -> Any:
+    if not isinstance(representation, UniformGridArraysType):
+        return None
+
+    def impl(representation: Any, q: Any, first_new: Any, n_nodes: Any) -> None:
+        pass  # not the model's partition: a split changes nothing here
 
     return impl
 
