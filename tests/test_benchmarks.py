@@ -118,3 +118,22 @@ def test_delta_q_quick_run_times_every_reading_and_writes_nothing(tmp_path: Path
     assert len(rows) == 6
     assert all(row.rstrip().endswith("1.00x |") for row in rows if "`latest`" in row)
     assert not page.exists()
+
+
+def test_representations_quick_run_times_every_algorithm_and_representation(tmp_path: Path) -> None:
+    """`bench_representations.py --quick` exits 0 and prints a row per algorithm and representation it learns with
+    (DynaQ on the grid alone, the partition for the tree methods), the grid's at 1.00x, and writes nothing."""
+    script = ROOT / "benchmarks" / "bench_representations.py"
+    page = tmp_path / "benchmarks.md"
+    result = subprocess.run(
+        [sys.executable, str(script), "--quick", "--envs", "MazeEnv-v0", "--output", str(page)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| `")]
+    assert len(rows) == 6 + 5 + 3
+    assert all(row.split("|")[6].strip() == "1.00x" for row in rows if "| grid |" in row)
+    assert sum("tree_partition" in row for row in rows) == 3 and not page.exists()
