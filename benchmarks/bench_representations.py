@@ -70,7 +70,7 @@ def describe(policy_kwargs: dict[str, Any] | None) -> str:
 def measure(rounds: int, steps: int, envs: tuple[str, ...]) -> list[dict[str, Any]]:
     """Steps/s of every case, one value per round, and its Q-table's bytes."""
     warnings.filterwarnings("ignore", category=UserWarning)
-    cases = []
+    cases: list[dict[str, Any]] = []
     for env_id in envs:
         for algo in ALGOS:
             for name, policy_kwargs in representations(algo, env_id).items():
