@@ -5,8 +5,9 @@ On the paper's built-in envs (their YAML settings, ``sb3_ertsq/hyperparams/<algo
 control (the tuned tile-coded entries of ``sb3_ertsq/hyperparams/tile_coding/<algo>.yml`` where they exist, for every
 representation, so that only the representation differs), each (env, algorithm, representation) model is warmed up,
 then timed once per round, in turn, so that the machine's load falls on all of them alike. The table gives the
-median steps/s over rounds, the ratio to the grid, and the Q-table's size. Written to ``docs/benchmarks.md``
-(section ``representations``).
+median steps/s over rounds, the ratio to the grid, the Q-table's size, and on classic control the ratio to SB3's
+DQN with rl-zoo3's settings (its steps/s timed in the same rounds, over a tenth of the steps, after its learning
+starts). Written to ``docs/benchmarks.md`` (section ``representations``).
 
     python benchmarks/bench_representations.py           # 5 rounds of 20,000 steps per case
     python benchmarks/bench_representations.py --quick   # smoke run: 1 round of 500 steps, printed only
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_ertsq.experiment import ALGORITHMS
+from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
 from sb3_ertsq.experiment.hyperparams import EXTRA_KEYS, default_hyperparams_file, load_hyperparams
 from sb3_ertsq.experiment.provenance import machine
 from sb3_ertsq.experiment.report import update_section
@@ -87,18 +89,36 @@ def measure(rounds: int, steps: int, envs: tuple[str, ...]) -> list[dict[str, An
                         "rates": [],
                     }
                 )
+    dqns = {env_id: dqn(env_id) for env_id in envs if env_id in RL_ZOO3_DQN}
+    dqn_steps = max(steps // 10, 100)
     for _ in range(rounds):
         for case in cases:
             start = time.perf_counter()
             case["model"].learn(steps, reset_num_timesteps=False, log_interval=None)
             case["rates"].append(steps / (time.perf_counter() - start))
+        for env_id, model in dqns.items():
+            start = time.perf_counter()
+            model.learn(dqn_steps, reset_num_timesteps=False)
+            DQN_RATES.setdefault(env_id, []).append(dqn_steps / (time.perf_counter() - start))
     return cases
+
+
+# SB3 DQN's steps/s per env, filled by measure()
+DQN_RATES: dict[str, list[float]] = {}
+
+
+def dqn(env_id: str) -> Any:
+    """SB3's DQN with rl-zoo3's settings, past its learning start (so every timed step trains as it would)."""
+    from stable_baselines3 import DQN
+
+    model = DQN("MlpPolicy", env_id, seed=0, device="cpu", **RL_ZOO3_DQN[env_id])
+    return model.learn(int(RL_ZOO3_DQN[env_id]["learning_starts"]) + 500)
 
 
 def table(cases: list[dict[str, Any]]) -> str:
     lines = [
-        "| env | algorithm | representation | median steps/s | min – max | / grid | Q-table |",
-        "|---|---|---|---|---|---|---|",
+        "| env | algorithm | representation | median steps/s | min – max | / grid | / SB3 DQN | Q-table |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for case in cases:
         grid = next(
@@ -106,10 +126,16 @@ def table(cases: list[dict[str, Any]]) -> str:
         )
         median = statistics.median(case["rates"])
         ratio = median / statistics.median(grid["rates"])
+        dqn_rates = DQN_RATES.get(case["env"])
+        to_dqn = f"{median / statistics.median(dqn_rates):,.0f}x" if dqn_rates else "—"
         lines.append(
             f"| `{case['env']}` | `{ALGORITHMS[case['algo']].__name__}` | {case['described']} | {median:,.0f} | "
-            f"{min(case['rates']):,.0f} – {max(case['rates']):,.0f} | {ratio:.2f}x | {case['q_bytes'] / 2**20:,.2f} MiB |"
+            f"{min(case['rates']):,.0f} – {max(case['rates']):,.0f} | {ratio:.2f}x | {to_dqn} | "
+            f"{case['q_bytes'] / 2**20:,.2f} MiB |"
         )
+    for env_id, rates in DQN_RATES.items():
+        lines.append(f"| `{env_id}` | SB3 `DQN` (rl-zoo3) | MLP 256 x 256 | {statistics.median(rates):,.0f} | "
+                     f"{min(rates):,.0f} – {max(rates):,.0f} | — | 1x | — |")  # fmt: skip
     return "\n".join(lines)
 
 
