@@ -68,7 +68,7 @@ def test_the_shipped_specs_parse_and_use_the_cli_names() -> None:
     assert len(classic.seeds) >= 20 and not set(classic.seeds) & set(classic.tuning_seeds)
 
 
-@pytest.mark.parametrize("name", ["classic-control", "classic-control-variants"])
+@pytest.mark.parametrize("name", ["classic-control", "classic-control-variants", "classic-control-tiles"])
 def test_every_method_of_the_classic_control_specs_builds_on_its_envs(name: str) -> None:
     """A renamed parameter or a bad YAML entry fails here, not an hour into a run."""
     from sb3_ertsq.experiment.engine.execute import make_model

@@ -1,0 +1,68 @@
+# Tile-coded entries (policy_kwargs representation: tile_coding) for gymnasium's classic control, tuned by
+# scripts/tune_classic_control.py --representation tile_coding; read by specs with hyperparams: yaml/tile_coding.
+# begin: tuned Acrobot-v1
+# Tuned by scripts/tune_classic_control.py (commit 973685b): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
+# best: trial 24 (seed 24), mean greedy return -115.8 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+Acrobot-v1:
+  policy: TabularPolicy
+  bins: 4
+  policy_kwargs:
+    representation: tile_coding
+    representation_kwargs:
+      tilings: 16
+      tiles: 6
+  learning_rate: 0.05015461108245173
+  gamma: 0.995
+  exploration_rate: 0.0132571495362887
+  planning_steps: 15
+  buffer_size: 100000
+  replacement: time
+  initial_q_value: 0.0
+  n_timesteps: 100000
+# end: tuned Acrobot-v1
+
+# begin: tuned MountainCar-v0
+# Tuned by scripts/tune_classic_control.py (commit 973685b): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 120,000 steps each;
+# best: trial 14 (seed 14), mean greedy return -98.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+MountainCar-v0:
+  policy: TabularPolicy
+  bins: 10
+  policy_kwargs:
+    representation: tile_coding
+    representation_kwargs:
+      tilings: 16
+      tiles: 12
+  learning_rate: 0.0747715918630771
+  gamma: 0.99
+  exploration_rate: 0.05663154241617169
+  planning_steps: 5
+  buffer_size: 100000
+  replacement: time
+  initial_q_value: 10.0
+  n_timesteps: 120000
+# end: tuned MountainCar-v0
+
+# begin: tuned CartPole-v1
+# Tuned by scripts/tune_classic_control.py (commit 973685b): 30 trials of sb3-ertsq sweep
+# (TPE after 10 random, median pruner, trial seeds 0-29), 50,000 steps each;
+# best: trial 5 (seed 5), mean greedy return 500.0 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+CartPole-v1:
+  policy: TabularPolicy
+  bounds: [[-2.4, -3.0, -0.21, -3.5], [2.4, 3.0, 0.21, 3.5]]
+  bins: 6
+  policy_kwargs:
+    representation: tile_coding
+    representation_kwargs:
+      tilings: 8
+      tiles: 8
+  learning_rate: 0.20929563717358687
+  gamma: 0.995
+  exploration_rate: 0.22095887408322828
+  planning_steps: 15
+  buffer_size: 10000
+  replacement: time
+  initial_q_value: 20.0
+  n_timesteps: 50000
+# end: tuned CartPole-v1
