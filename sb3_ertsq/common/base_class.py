@@ -53,6 +53,7 @@ from sb3_ertsq.common.schedules import (
     exploration_schedule,
     schedule_value,
 )
+from sb3_ertsq.common.traces import trace_arrays
 from sb3_ertsq.core.faults import NonFiniteValueError
 from sb3_ertsq.core.files import atomic_write
 from sb3_ertsq.core.interrupts import DeferredInterrupt
@@ -95,6 +96,8 @@ class TabularAlgorithm(BaseAlgorithm):
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds (needed for infinite ones)
     :param initial_q_value: the value every Q(s, a) starts from
+    :param trace_decay: λ of Watkins's Q(λ) on the real transitions (replacing traces, cut at exploratory
+        actions), in [0, 1); 0 is eq. 3's one-step update (sb3_ertsq.common.traces)
     :param stats_window_size: episodes averaged for ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean``
     :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
     :param policy_kwargs: extra arguments for the policy
@@ -130,6 +133,7 @@ class TabularAlgorithm(BaseAlgorithm):
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
+        trace_decay: float = 0.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -159,6 +163,7 @@ class TabularAlgorithm(BaseAlgorithm):
         )
         learning_rate = check_schedule("learning_rate", learning_rate, 0.0, 1.0, low_open=True)
         self.initial_q_value = check_real("initial_q_value", initial_q_value, -np.inf, np.inf, True, True)
+        self.trace_decay = check_real("trace_decay", trace_decay, 0.0, 1.0, high_open=True)
         stats_window_size = check_int("stats_window_size", stats_window_size, 1)
         verbose = check_int("verbose", verbose, 0)
         seed = check_seed(seed, bits=32)  # SB3 seeds NumPy's global generator, which takes no other
@@ -237,6 +242,8 @@ class TabularAlgorithm(BaseAlgorithm):
         self._pending_actions: tuple[Any, np.ndarray] | None = None
         # i_t of the step under way (the states a refused step's error reads Q at)
         self._step_state = np.zeros((0, 0))
+        # the eligibility traces (trace_decay > 0), per env copy; made at the first learn()
+        self._trace_state: dict[str, np.ndarray] | None = None
 
     def _setup_model(self) -> None:
         if not hasattr(self, "_grid_bins"):
@@ -359,7 +366,12 @@ class TabularAlgorithm(BaseAlgorithm):
     def _hyperparameters(self) -> dict[str, Any]:
         """The values of this algorithm's record (:attr:`hyperparameter_record`) now, by field: here β, γ and ε (at the
         progress of the last schedule refresh); a subclass adds its own."""
-        return {"learning_rate": self.beta, "gamma": self.gamma, "exploration_rate": self.epsilon}
+        return {
+            "learning_rate": self.beta,
+            "gamma": self.gamma,
+            "exploration_rate": self.epsilon,
+            "trace_decay": self.trace_decay,
+        }
 
     def _transient_kernel_arrays(self) -> dict[str, np.ndarray]:
         """Kernel arrays that are derived afresh on every ``learn()`` and never saved (none by default)."""
@@ -405,10 +417,21 @@ class TabularAlgorithm(BaseAlgorithm):
             "reset_cell": source.reset_cell,
             "rewards": source.rewards,
             "terminated": source.terminated,
+            "dones": source.dones,
+            **self._traces(source.n_envs),
             "representation": self.grid.kernel(),
             "hyperparameters": self._record,
             **self._transient_kernel_arrays(),
         }
+
+    def _traces(self, n_envs: int) -> dict[str, np.ndarray]:
+        """The eligibility traces of each env copy (sb3_ertsq.common.traces): kept from one ``learn()`` to the next
+        (so that ``learn(a) + learn(b)`` is ``learn(a + b)``), new for another number of env copies or a reset env."""
+        traces = self._trace_state
+        if traces is None or traces["trace_counts"].shape[0] != n_envs:
+            traces = trace_arrays(n_envs, self.policy.q_representation.n_active, self.trace_decay > 0.0)
+            self._trace_state = traces
+        return traces
 
     def _transition_source(self) -> TransitionSource:
         assert self.env is not None
@@ -471,6 +494,8 @@ class TabularAlgorithm(BaseAlgorithm):
         actions = np.zeros(source.n_envs, dtype=np.int64)
         pending = self._pending_actions
         continuing = not reset_num_timesteps and pending is not None and pending[0] is self._last_obs
+        if not continuing:
+            self._trace_state = None  # a new episode for every env copy: no trace goes on
         if continuing and pending is not None and pending[1].shape == actions.shape:
             # continuing: the actions the last step chose for this observation, so that learn(a) then learn(b) is learn(a + b)
             actions[:] = pending[1]

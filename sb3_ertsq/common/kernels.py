@@ -16,6 +16,7 @@ import numba as nb
 import numpy as np
 from numba.experimental import structref
 
+from sb3_ertsq.common.traces import decay_traces, traced_update
 from sb3_ertsq.core.faults import (
     DESCRIPTIONS,
     MAX_MAGNITUDE,
@@ -35,11 +36,16 @@ from sb3_ertsq.representation.base import q_adjust, q_max, q_value
 #   state (n, d) / cell (n,): i_t and s_t, advanced by the kernel; actions (n,): a_t, rewritten by the kernel;
 #   next_state, next_cell, reset_state, reset_cell, rewards, terminated: the TransitionSource's buffers;
 #   hyperparameters (1,): the algorithm's record (sb3_ertsq.core.records); q_representation: how Q(s, ·) is read
-#   from q (sb3_ertsq.representation.base: the grid, or tile coding).
+#   from q (sb3_ertsq.representation.base: the grid, or tile coding); dones (n,): the episode ended (terminated or
+#   truncated); trace_*: the eligibility traces of trace_decay > 0 (sb3_ertsq.common.traces; empty otherwise).
 STEP_FIELDS = (
     "q", "q_representation", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state",
-    "reset_cell", "rewards", "terminated", "hyperparameters",
+    "reset_cell", "rewards", "terminated", "dones", "hyperparameters", "trace_keys", "trace_values", "trace_counts",
+    "trace_rows", "trace_weights",
 )  # fmt: skip
+
+# The record fields every algorithm's has (sb3_ertsq.core.records): β, γ, ε and the trace decay λ of Q(λ)
+TABLE_FIELDS: dict[str, type] = {"learning_rate": float, "gamma": float, "exploration_rate": float, "trace_decay": float}
 
 # Slots of the per-model ``stats`` accumulator (float64), read and cleared by the logging callbacks.
 STAT_REAL_TD = 0  # Σ |δ| over real updates
@@ -230,9 +236,9 @@ def real_update(a: Any, h: Any, k: int) -> float:
 
 @nb.njit(cache=True, error_model="numpy")
 def real_updates(a: Any, h: Any) -> None:
-    """Algorithm 2, step 6: eq. 3 on the real transition of every env copy."""
+    """Algorithm 2, step 6: eq. 3 on the real transition of every env copy (Watkins's Q(λ) with ``trace_decay``)."""
     for k in range(a.cell.shape[0]):
-        delta = abs(real_update(a, h, k))
+        delta = abs(traced_update(a, h, k) if h.trace_decay > 0.0 else real_update(a, h, k))
         a.stats[STAT_REAL_TD] += delta
         a.stats[STAT_REAL_UPDATES] += 1.0
 
@@ -242,7 +248,7 @@ def real_updates_tracking(a: Any, h: Any, accumulate: bool) -> None:
     """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13), or
     adding it to what the pair has gathered since it was last planned (``accumulate``)."""
     for k in range(a.cell.shape[0]):
-        delta = abs(real_update(a, h, k))
+        delta = abs(traced_update(a, h, k) if h.trace_decay > 0.0 else real_update(a, h, k))
         if accumulate:
             a.delta_q[a.cell[k], a.actions[k]] += delta
         else:
@@ -268,3 +274,5 @@ def next_actions(a: Any, h: Any) -> None:
     step 2)."""
     advance(a)
     epsilon_greedy(a.q_representation, a.q, a.cell, a.state, h.exploration_rate, a.rng, a.actions)
+    if h.trace_decay > 0.0:
+        decay_traces(a, h)

@@ -56,6 +56,7 @@ ADDED_ARGUMENTS: dict[str, Any] = {
     "exploration_log": "log",
     "transition_model": "last",
     "max_outcomes": 16,
+    "trace_decay": 0.0,
 }
 # Constructor arguments that files written by earlier versions may hold, and why they are no longer taken: such a
 # file loads, the value is dropped.

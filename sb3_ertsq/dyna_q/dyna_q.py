@@ -15,6 +15,7 @@ from sb3_ertsq.common.base_class import TabularAlgorithm
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
+    TABLE_FIELDS,
     define_step_struct,
     next_actions,
     q_update_cells,
@@ -38,8 +39,8 @@ from sb3_ertsq.models.sample_model import (
 )
 from sb3_ertsq.representation.uniform_grid import Bounds
 
-# The hyperparameters dyna_q_step reads (sb3_ertsq.core.records): N, β, γ, ε.
-HYPERPARAMETERS = record_dtype({"planning_steps": int, "learning_rate": float, "gamma": float, "exploration_rate": float})
+# The hyperparameters dyna_q_step reads (sb3_ertsq.core.records): N, β, γ, ε, λ.
+HYPERPARAMETERS = record_dtype({"planning_steps": int, **TABLE_FIELDS})
 
 
 @structref.register
@@ -191,6 +192,8 @@ class DynaQ(TabularAlgorithm):
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
+    :param trace_decay: λ of Watkins's Q(λ) on the real transitions (replacing traces, cut at exploratory
+        actions), in [0, 1); 0 is eq. 3's one-step update (sb3_ertsq.common.traces)
     :param stats_window_size: episodes averaged for the rollout statistics
     :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
     :param policy_kwargs: extra arguments for the policy
@@ -221,6 +224,7 @@ class DynaQ(TabularAlgorithm):
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
+        trace_decay: float = 0.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -246,6 +250,7 @@ class DynaQ(TabularAlgorithm):
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
+            trace_decay=trace_decay,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,

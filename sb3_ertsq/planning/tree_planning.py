@@ -48,7 +48,7 @@ EQ13_ACTION = 1  # ERTS-Q: the action-selection function of eq. 13
 DELTA_Q_LATEST, DELTA_Q_ACCUMULATED, DELTA_Q_PREDICTED = 0, 1, 2
 
 # The record of the tree methods (sb3_ertsq.core.records): every value their kernels read, inline and in the planner
-# process. T, β, γ, ε; the planning action; eq. 13's λ and ν and its reading (relative_delta_q: |ΔQ| over the
+# process. T, β, γ, ε, λ of Q(λ); the planning action; eq. 13's λ and ν and its reading (relative_delta_q: |ΔQ| over the
 # state's largest; counts_per_cell: C counted per cell of discrete(·) instead of per leaf; log1p: log(1 + C) in the
 # bonus); the planner process's rate limiter (planner_window) and mode (lockstep), unused inline.
 TREE_PLANNING_FIELDS: dict[str, type] = {
@@ -56,6 +56,7 @@ TREE_PLANNING_FIELDS: dict[str, type] = {
     "learning_rate": float,
     "gamma": float,
     "exploration_rate": float,
+    "trace_decay": float,
     "planning_action": int,
     "exploration_weight": float,
     "unvisited_count": float,

@@ -86,6 +86,8 @@ class PrioritizedERTSQ(ERTSQ):
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid and of the tree's root, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
+    :param trace_decay: λ of Watkins's Q(λ) on the real transitions (replacing traces, cut at exploratory
+        actions), in [0, 1); 0 is eq. 3's one-step update (sb3_ertsq.common.traces)
     :param stats_window_size: episodes averaged for the rollout statistics
     :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
     :param policy_kwargs: extra arguments for the policy
@@ -133,6 +135,7 @@ class PrioritizedERTSQ(ERTSQ):
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
+        trace_decay: float = 0.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -180,6 +183,7 @@ class PrioritizedERTSQ(ERTSQ):
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
+            trace_decay=trace_decay,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,

@@ -9,7 +9,7 @@ from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
-from sb3_ertsq.common.kernels import define_step_struct, next_actions, real_updates, step_fault
+from sb3_ertsq.common.kernels import TABLE_FIELDS, define_step_struct, next_actions, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.faults import OK
@@ -17,8 +17,8 @@ from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.representation.uniform_grid import Bounds
 
-# The hyperparameters q_learning_step reads (sb3_ertsq.core.records): β, γ, ε.
-HYPERPARAMETERS = record_dtype({"learning_rate": float, "gamma": float, "exploration_rate": float})
+# The hyperparameters q_learning_step reads (sb3_ertsq.core.records): β, γ, ε, λ.
+HYPERPARAMETERS = record_dtype(TABLE_FIELDS)
 
 
 @structref.register
@@ -67,6 +67,8 @@ class QLearning(TabularAlgorithm):
     :param bins: cells per state dimension of discrete(·); None uses the env's ``default_bins``, else 10
     :param bounds: ``(low, high)`` of the grid, overriding the observation bounds
     :param initial_q_value: the value every Q(s, a) starts from
+    :param trace_decay: λ of Watkins's Q(λ) on the real transitions (replacing traces, cut at exploratory
+        actions), in [0, 1); 0 is eq. 3's one-step update (sb3_ertsq.common.traces)
     :param stats_window_size: episodes averaged for the rollout statistics
     :param tensorboard_log: the log folder for TensorBoard (None: no TensorBoard)
     :param policy_kwargs: extra arguments for the policy
@@ -92,6 +94,7 @@ class QLearning(TabularAlgorithm):
         bins: int | Sequence[int] | None = None,
         bounds: Bounds | None = None,
         initial_q_value: float = 0.0,
+        trace_decay: float = 0.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -112,6 +115,7 @@ class QLearning(TabularAlgorithm):
             bins=bins,
             bounds=bounds,
             initial_q_value=initial_q_value,
+            trace_decay=trace_decay,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
