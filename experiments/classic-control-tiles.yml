@@ -2,7 +2,9 @@
 # its score (MountainCar-v0 -100.8 at 120k steps, Acrobot-v1 -76.6 at 100k, CartPole-v1 500 at 50k): each algorithm
 # that learns with tile coding, with its tuned tile-coded entry (sb3_ertsq/hyperparams/tile_coding/<algo>.yml:
 # scripts/tune_classic_control.py --representation tile_coding, trial seeds 0-29); ERTS-Q on the tree's partition
-# with ERTS-Q's tile-tuned settings (not tuned for the partition); and the grid's tuned entries of
+# with ERTS-Q's tile-tuned settings (not tuned for the partition); the tile-coded entries with Watkins's Q(λ), λ = 0.8
+# (trace_decay: chosen on trial seeds 0-2 with QLearning on Acrobot-v1, not tuned with the rest); and the grid's tuned
+# entries of
 # experiments/classic-control.yml, on the same 20 seeds no trial used (1000-1019), each scored by 10 greedy episodes
 # on an env seeded apart.
 #   sb3-ertsq experiment run experiments/classic-control-tiles.yml --out experiments/results/classic-control-tiles --workers 2
@@ -29,6 +31,13 @@ methods:
     hyperparams: yaml/tile_coding
     overrides: {policy_kwargs: {representation: tree_partition}}
     label: the tree's partition (ERTS-Q's tile-tuned settings)
+  ertsq-tiles-traces: {algo: ertsq, hyperparams: yaml/tile_coding, overrides: {trace_decay: 0.8}, label: tile coding + Q(0.8)}
+  treedynaq-tiles-traces:
+    {algo: treedynaq, hyperparams: yaml/tile_coding, overrides: {trace_decay: 0.8}, label: tile coding + Q(0.8)}
+  erqlearning-tiles-traces:
+    {algo: erqlearning, hyperparams: yaml/tile_coding, overrides: {trace_decay: 0.8}, label: tile coding + Q(0.8)}
+  qlearning-tiles-traces:
+    {algo: qlearning, hyperparams: yaml/tile_coding, overrides: {trace_decay: 0.8}, label: tile coding + Q(0.8)}
   ertsq-grid: {algo: ertsq, label: grid (tuned)}
   qlearning-grid: {algo: qlearning, label: grid (tuned)}
 reference: ertsq-tiles

@@ -78,6 +78,18 @@ def test_every_method_of_the_classic_control_specs_builds_on_its_envs(name: str)
         model.env.close()
 
 
+@pytest.mark.parametrize("folder", sorted(p.name for p in (ROOT / "experiments" / "results").iterdir() if p.is_dir()))
+def test_the_committed_records_are_still_the_runs_their_specs_give(folder: str) -> None:
+    """A constructor argument added since (at its neutral value: NEUTRAL_ADDITIONS) leaves every committed record
+    the run it was; a changed default would refuse them here, not in a user's report."""
+    from sb3_ertsq.experiment.engine.records import finished_runs
+
+    out = ROOT / "experiments" / "results" / folder
+    spec = load_spec(out / "spec.yml") if (out / "spec.yml").exists() else load_spec(ROOT / "experiments" / f"{folder}.yml")
+    records = read_records(out)
+    assert records and finished_runs(spec, records, out)
+
+
 def test_settings_layer_the_source_the_env_the_method_and_its_env_overrides() -> None:
     spec = parse_spec(TINY)
     cartpole, car = spec.envs["CartPole-v1"], spec.envs["MountainCarEnv-v0"]

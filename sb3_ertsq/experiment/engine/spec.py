@@ -157,9 +157,20 @@ def _signature_defaults(algo: str) -> dict[str, Any]:
     }
 
 
+# Constructor arguments added after records were first written, with the value at which the code runs exactly as it
+# did before them: at that value they are left out of a run's definition, so the records written before stay the
+# runs they were (a changed default, by contrast, is another run).
+NEUTRAL_ADDITIONS: dict[str, Any] = {"trace_decay": 0.0}
+
+
 def constructor_arguments(algo: str, settings: Mapping[str, Any]) -> dict[str, Any]:
-    """``algo``'s constructor defaults updated by ``settings``, JSON-ready (what JSON cannot hold, as its repr)."""
-    return json.loads(json.dumps({**_signature_defaults(algo), **settings}, sort_keys=True, default=repr))
+    """``algo``'s constructor defaults updated by ``settings``, JSON-ready (what JSON cannot hold, as its repr),
+    without the :data:`NEUTRAL_ADDITIONS` at their neutral values."""
+    arguments = {**_signature_defaults(algo), **settings}
+    for name, neutral in NEUTRAL_ADDITIONS.items():
+        if name in arguments and arguments[name] == neutral:
+            del arguments[name]
+    return json.loads(json.dumps(arguments, sort_keys=True, default=repr))
 
 
 @dataclass(frozen=True)
