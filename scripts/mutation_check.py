@@ -50,23 +50,37 @@ MUTANTS = (
     Mutant(
         "eq3-no-beta",
         "sb3_ertsq/common/kernels.py",
-        "value = q[s, a] + learning_rate * delta",
-        "value = q[s, a] + delta",
+        "    step = learning_rate * delta",
+        "    step = delta",
         "eq. 3 without the learning rate β",
     ),
     Mutant(
         "eq3-no-gamma",
         "sb3_ertsq/common/kernels.py",
-        "target += gamma * best",
-        "target += best",
+        "        target += gamma * q_max(representation, q, s_next, next_point)",
+        "        target += q_max(representation, q, s_next, next_point)",
         "eq. 3 without the discount γ",
     ),
     Mutant(
         "eq3-bootstraps-terminal",
         "sb3_ertsq/common/kernels.py",
-        "    if not terminal:",
-        "    if True:",
+        "    if not terminal:\n        target += gamma * q_max",
+        "    if True:\n        target += gamma * q_max",
         "eq. 3 bootstraps past terminal states",
+    ),
+    Mutant(
+        "eq3-cells-no-beta",
+        "sb3_ertsq/common/kernels.py",
+        "value = q[s, a] + learning_rate * delta",
+        "value = q[s, a] + delta",
+        "the tabular models' eq. 3 (DynaQ, ERQLearning's replay) without β",
+    ),
+    Mutant(
+        "eq3-cells-bootstraps-terminal",
+        "sb3_ertsq/common/kernels.py",
+        "    if not terminal:\n        best = q[s_next, 0]",
+        "    if True:\n        best = q[s_next, 0]",
+        "the tabular models' eq. 3 bootstraps past terminal states",
     ),
     Mutant(
         "greedy-ties-first",
@@ -196,7 +210,8 @@ MUTANTS = (
     Mutant(
         "tree-no-q-update",
         "sb3_ertsq/planning/tree_planning.py",
-        "    delta = q_update(a.q, s, action, reward, s_next, terminal, h.learning_rate, h.gamma)",
+        "    delta = q_update(\n        a.q_representation, a.q, s, point, action, reward, s_next, a.next_point, terminal,"
+        " h.learning_rate, h.gamma\n    )",
         "    delta = 0.0",
         "a planning step makes no Q update",
     ),
@@ -284,8 +299,8 @@ MUTANTS = (
     Mutant(
         "predicted-delta-q-no-gamma",
         "sb3_ertsq/planning/tree_planning.py",
-        "        out[action] = abs(q_target(a.q, reward, s_next, terminal, h.gamma) - a.q[s, action]) if known else 0.0",
-        "        out[action] = abs(reward - a.q[s, action]) if known else 0.0",
+        "            target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)",
+        "            target = reward",
         "delta_q='predicted' leaves out γ max Q(s')",
     ),
     Mutant(
@@ -374,6 +389,49 @@ MUTANTS = (
         "            k = bins[d] - 1",
         "            k = 0",
         "points on or above a grid's upper bound go to the first cell instead of the last",
+    ),
+    # beyond the grid: tile coding, the tree's partition, eligibility traces (docs/representations.md)
+    Mutant(
+        "tiles-no-offsets",
+        "sb3_ertsq/representation/tile_coding.py",
+        "            u = (point[d] - low[d]) * scale[d] + offsets[j, d]",
+        "            u = (point[d] - low[d]) * scale[d]",
+        "every tiling lies on the first: no offsets, no generalization beyond one tile",
+    ),
+    Mutant(
+        "tiles-full-step",
+        "sb3_ertsq/representation/tile_coding.py",
+        "        share = step / coded.shape[0]",
+        "        share = step",
+        "each of the k tiles moves by β δ, Q by k β δ",
+    ),
+    Mutant(
+        "er-points-not-stored",
+        "sb3_ertsq/er_q_learning/er_q_learning.py",
+        "                a.table_points[slot, 0, d] = a.state[k, d]",
+        "                a.table_points[slot, 0, d] = 0.0",
+        "ERQLearning under tile coding replays from the origin instead of the experience's state",
+    ),
+    Mutant(
+        "partition-children-reset",
+        "sb3_ertsq/planning/tree_partition.py",
+        "                q[node, b] = q[parent, b]",
+        "                q[node, b] = 0.0",
+        "new leaves of the tree's partition start from 0 instead of their parent's Q",
+    ),
+    Mutant(
+        "traces-no-decay",
+        "sb3_ertsq/common/traces.py",
+        "        factor = h.gamma * h.trace_decay",
+        "        factor = h.gamma",
+        "Q(λ)'s traces decay by γ alone",
+    ),
+    Mutant(
+        "traces-never-cut",
+        "sb3_ertsq/common/traces.py",
+        "            a.trace_counts[k] = 0  # Watkins: an exploratory action ends the greedy return",
+        "            pass",
+        "Q(λ)'s traces go on past exploratory actions (naive Q(λ), not Watkins's)",
     ),
 )
 

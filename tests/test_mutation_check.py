@@ -42,6 +42,7 @@ def test_the_mutants_cover_every_method_and_shared_piece() -> None:
         "common/kernels.py", "models/experience_table.py", "er_q_learning/er_q_learning.py", "models/dyna_model.py",
         "models/tree/kernels.py", "models/state_memory.py", "planning/tree_planning.py", "planning/action_selection.py",
         "q_learning/q_learning.py", "planning/process/kernels.py", "representation/uniform_grid.py",
-        "prioritized_erts_q/sweeping.py", "models/sample_model.py",
+        "prioritized_erts_q/sweeping.py", "models/sample_model.py", "representation/tile_coding.py",
+        "planning/tree_partition.py", "common/traces.py",
     ):  # fmt: skip
         assert any(path.endswith(needed) for path in files), needed
