@@ -23,6 +23,8 @@ def step_struct_of(model: Any) -> tuple[dict[str, Any], Any, np.ndarray]:
         reset_cell=np.zeros(1, dtype=np.int64),
         rewards=np.zeros(1),
         terminated=np.zeros(1, dtype=np.bool_),
+        dones=np.zeros(1, dtype=np.bool_),
+        n_envs=1,
     )
     model._record = new_record(model.hyperparameter_record)
     model._refresh_record()
