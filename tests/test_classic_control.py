@@ -27,11 +27,19 @@ def test_put_entry_replaces_the_tuned_block_and_keeps_the_rest(tmp_path):
 
 
 @pytest.mark.slow
-def test_tuning_quick_run(tmp_path: Path) -> None:
+@pytest.mark.parametrize("representation", ["grid", "tile_coding"])
+def test_tuning_quick_run(tmp_path: Path, representation: str) -> None:
     script = ROOT / "scripts" / "tune_classic_control.py"
     result = subprocess.run(
-        [sys.executable, str(script), "--quick", "--workers", "1"], cwd=tmp_path, capture_output=True, text=True, timeout=600
+        [sys.executable, str(script), "--quick", "--workers", "1", "--representation", representation],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "### CartPole-v1" in result.stdout and result.stdout.count("# best: trial") == 2
     assert "| `QLearning` | " in result.stdout and "| `ERTSQ` | " in result.stdout
+    # each best entry is tile-coded exactly when the studies were
+    tiled = ["representation: tile_coding" in block for block in result.stdout.split("# best: trial")[1:]]
+    assert len(tiled) == 2 and all(tiled) == any(tiled) == (representation == "tile_coding")
