@@ -429,7 +429,7 @@ MUTANTS = (
     Mutant(
         "traces-never-cut",
         "sb3_ertsq/common/traces.py",
-        "            a.trace_counts[k] = 0  # Watkins: an exploratory action ends the greedy return",
+        "            _clear(a, k)  # Watkins: an exploratory action ends the greedy return",
         "            pass",
         "Q(λ)'s traces go on past exploratory actions (naive Q(λ), not Watkins's)",
     ),

@@ -309,6 +309,10 @@ class TabularAlgorithm(BaseAlgorithm):
         else:
             what = f"the Q-table ({representation.n_rows} rows of {representation!r} x {self.n_actions} actions)"
         needs = {what: 8 * representation.n_rows * self.n_actions}
+        if self.trace_decay > 0.0:
+            needs["the eligibility traces' index (one per Q-table entry and env copy)"] = (
+                4 * representation.n_rows * self.n_actions
+            )
         labels = self._component_labels()
         for prefix, (kind, config) in specs.items():
             needs[labels.get(prefix, f"the {kind.description}")] = kind.array_bytes(**config)
@@ -429,7 +433,8 @@ class TabularAlgorithm(BaseAlgorithm):
         (so that ``learn(a) + learn(b)`` is ``learn(a + b)``), new for another number of env copies or a reset env."""
         traces = self._trace_state
         if traces is None or traces["trace_counts"].shape[0] != n_envs:
-            traces = trace_arrays(n_envs, self.policy.q_representation.n_active, self.trace_decay > 0.0)
+            representation, traced = self.policy.q_representation, self.trace_decay > 0.0
+            traces = trace_arrays(n_envs, self.policy.q_table.size, representation.n_active, traced)
             self._trace_state = traces
         return traces
 

@@ -41,7 +41,7 @@ from sb3_ertsq.representation.base import q_adjust, q_max, q_value
 STEP_FIELDS = (
     "q", "q_representation", "rng", "stats", "state", "cell", "actions", "next_state", "next_cell", "reset_state",
     "reset_cell", "rewards", "terminated", "dones", "hyperparameters", "trace_keys", "trace_values", "trace_counts",
-    "trace_rows", "trace_weights",
+    "trace_slots", "trace_rows", "trace_weights",
 )  # fmt: skip
 
 # The record fields every algorithm's has (sb3_ertsq.core.records): β, γ, ε and the trace decay λ of Q(λ)

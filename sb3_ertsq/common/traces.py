@@ -29,13 +29,16 @@ TRACE_CUTOFF = 1e-3
 TRACE_CAPACITY = 1024
 
 
-def trace_arrays(n_envs: int, n_active: int, traced: bool) -> dict[str, np.ndarray]:
-    """The trace fields of a step (:data:`~sb3_ertsq.common.kernels.STEP_FIELDS`): empty when nothing is traced."""
-    capacity = TRACE_CAPACITY if traced else 0
+def trace_arrays(n_envs: int, n_keys: int, n_active: int, traced: bool) -> dict[str, np.ndarray]:
+    """The trace fields of a step (:data:`~sb3_ertsq.common.kernels.STEP_FIELDS`), for a table of ``n_keys`` =
+    rows x actions entries: empty when nothing is traced. ``trace_slots[k, key]`` is 1 + the entry of ``key`` in env
+    copy k's list (0: none), so that a visit finds its entry at once."""
+    capacity, keys = (TRACE_CAPACITY, n_keys) if traced else (0, 0)
     return {
         "trace_keys": np.zeros((n_envs, capacity), dtype=np.int64),
         "trace_values": np.zeros((n_envs, capacity)),
         "trace_counts": np.zeros(n_envs, dtype=np.int64),
+        "trace_slots": np.zeros((n_envs, keys), dtype=np.int32),
         "trace_rows": np.zeros(n_active, dtype=np.int64),
         "trace_weights": np.zeros(n_active),
     }
@@ -44,22 +47,33 @@ def trace_arrays(n_envs: int, n_active: int, traced: bool) -> dict[str, np.ndarr
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _replace(a: Any, k: int, key: int, value: float) -> None:
     """z(key) <- value in env copy k's list (added when absent; a full list gives up its smallest entry)."""
+    slot = a.trace_slots[k, key]
+    if slot:
+        a.trace_values[k, slot - 1] = value
+        return
     count = a.trace_counts[k]
-    for e in range(count):
-        if a.trace_keys[k, e] == key:
-            a.trace_values[k, e] = value
-            return
     if count < a.trace_keys.shape[1]:
         a.trace_keys[k, count] = key
         a.trace_values[k, count] = value
+        a.trace_slots[k, key] = count + 1
         a.trace_counts[k] = count + 1
         return
     smallest = 0
     for e in range(1, count):
         if a.trace_values[k, e] < a.trace_values[k, smallest]:
             smallest = e
+    a.trace_slots[k, a.trace_keys[k, smallest]] = 0
     a.trace_keys[k, smallest] = key
     a.trace_values[k, smallest] = value
+    a.trace_slots[k, key] = smallest + 1
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _clear(a: Any, k: int) -> None:
+    """Env copy k's trace emptied (its entries' slots too)."""
+    for e in range(a.trace_counts[k]):
+        a.trace_slots[k, a.trace_keys[k, e]] = 0
+    a.trace_counts[k] = 0
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -92,18 +106,22 @@ def decay_traces(a: Any, h: Any) -> None:
     rep, q = a.q_representation, a.q
     for k in range(a.trace_counts.shape[0]):
         if a.dones[k]:
-            a.trace_counts[k] = 0
+            _clear(a, k)
             continue
         best = q_max(rep, q, a.cell[k], a.state[k])
         if q_value(rep, q, a.cell[k], a.state[k], a.actions[k]) < best:
-            a.trace_counts[k] = 0  # Watkins: an exploratory action ends the greedy return
+            _clear(a, k)  # Watkins: an exploratory action ends the greedy return
             continue
         factor = h.gamma * h.trace_decay
         kept = 0
         for e in range(a.trace_counts[k]):
+            key = a.trace_keys[k, e]
             value = a.trace_values[k, e] * factor
             if value >= TRACE_CUTOFF:
-                a.trace_keys[k, kept] = a.trace_keys[k, e]
+                a.trace_keys[k, kept] = key
                 a.trace_values[k, kept] = value
+                a.trace_slots[k, key] = kept + 1
                 kept += 1
+            else:
+                a.trace_slots[k, key] = 0
         a.trace_counts[k] = kept
