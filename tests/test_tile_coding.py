@@ -7,6 +7,7 @@ import math
 import warnings
 from typing import Any
 
+import gymnasium as gym
 import numba as nb
 import numpy as np
 import pytest
@@ -236,3 +237,52 @@ def test_tile_coding_solves_mountain_car_where_the_grid_does_not_at_the_same_bud
         model.learn(30_000)
         lengths[name] = np.mean([info["l"] for info in model.ep_info_buffer])
     assert lengths["tiles"] < 180 < lengths["grid"]
+
+
+class _Recorder(gym.Wrapper):
+    """Every transition the env gave: (i, a, r, i', terminated)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.transitions: list[tuple[np.ndarray, int, float, np.ndarray, bool]] = []
+
+    def reset(self, **kwargs: Any) -> Any:
+        observation, info = self.env.reset(**kwargs)
+        self.state = np.asarray(observation, dtype=np.float64)
+        return observation, info
+
+    def step(self, action: Any) -> Any:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        following = np.asarray(observation, dtype=np.float64)
+        self.transitions.append((self.state, int(action), float(reward), following, bool(terminated)))
+        self.state = following
+        return observation, reward, terminated, truncated, info
+
+
+def test_tile_coded_q_learning_is_the_semi_gradient_eq3_over_the_recorded_transitions() -> None:
+    """QLearning on MountainCar-v0 with tiles: the weights after 20,000 steps are those of Sutton & Barto's
+    semi-gradient Q-learning (eq. 9.7 with α = β / k) replayed in Python over the same transitions, to the bit; the
+    goal's terminal transitions bootstrap from nothing (the goal's tiles are shared with states before it)."""
+    env = _Recorder(gym.make("MountainCar-v0"))
+    kwargs = {"tilings": 8, "tiles": 8}
+    model = QLearning(env, seed=0, policy_kwargs={"representation": "tile_coding", "representation_kwargs": kwargs},
+                      learning_rate=0.5, exploration_rate=0.0, gamma=1.0)  # fmt: skip
+    model.learn(20_000)
+    coding, beta, gamma = model.policy.q_representation, 0.5, 1.0
+    assert sum(t[4] for t in env.transitions) >= 1  # the goal was reached: terminal transitions are among them
+    w = np.zeros_like(model.q_table)
+
+    def value(rows: np.ndarray, action: int) -> float:
+        total = 0.0
+        for row in rows:
+            total += w[row, action]
+        return total
+
+    for state, action, reward, following, terminated in env.transitions:
+        rows, next_rows = coding.rows(state[None])[0][0], coding.rows(following[None])[0][0]
+        target = reward + (0.0 if terminated else gamma * max(value(next_rows, b) for b in range(3)))
+        current = value(rows, action)
+        share = beta * (target - current) / len(rows)
+        for row in rows:
+            w[row, action] += share
+    assert np.array_equal(model.q_table, w)
