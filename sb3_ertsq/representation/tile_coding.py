@@ -113,10 +113,7 @@ def _sum_rows(q: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
     """``out[n, b] = Σ_j q[rows[n, j], b]``, summed in the order compiled code sums it."""
     for n in range(rows.shape[0]):
         for b in range(q.shape[1]):
-            value = 0.0
-            for j in range(rows.shape[1]):
-                value += q[rows[n, j], b]
-            out[n, b] = value
+            out[n, b] = summed(q, rows[n], b)
 
 
 @structref.register
@@ -131,6 +128,15 @@ class TileCodingArrays(structref.StructRefProxy):
 
 
 define_struct(TileCodingArrays, TileCodingArraysType, ("low", "scale", "tiles", "offsets", "strides", "meta", "rows"))
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def summed(q: np.ndarray, rows: np.ndarray, action: int) -> float:
+    """Σ_j q[rows[j], action]: Q(s, a) of the state whose active rows are ``rows``, summed in tiling order."""
+    value = 0.0
+    for j in range(rows.shape[0]):
+        value += q[rows[j], action]
+    return value
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -168,11 +174,7 @@ def _tiles_q_value(representation: Any, q: Any, cell: Any, point: Any, action: A
         return None
 
     def impl(representation: Any, q: Any, cell: Any, point: Any, action: Any) -> float:
-        coded = _code(representation, point)
-        value = 0.0
-        for j in range(coded.shape[0]):
-            value += q[coded[j], action]
-        return value
+        return summed(q, _code(representation, point), action)
 
     return impl
 
@@ -185,10 +187,7 @@ def _tiles_q_values(representation: Any, q: Any, cell: Any, point: Any, out: Any
     def impl(representation: Any, q: Any, cell: Any, point: Any, out: Any) -> None:
         coded = _code(representation, point)
         for b in range(q.shape[1]):
-            value = 0.0
-            for j in range(coded.shape[0]):
-                value += q[coded[j], b]
-            out[b] = value
+            out[b] = summed(q, coded, b)
 
     return impl
 
@@ -202,9 +201,7 @@ def _tiles_q_max(representation: Any, q: Any, cell: Any, point: Any) -> Any:
         coded = _code(representation, point)
         best = -math.inf
         for b in range(q.shape[1]):
-            value = 0.0
-            for j in range(coded.shape[0]):
-                value += q[coded[j], b]
+            value = summed(q, coded, b)
             if value > best:
                 best = value
         return best
