@@ -45,6 +45,8 @@ NOT_RUN = {
     "dask worker": "as dask scheduler",
     "python benchmarks/bench_toy_text.py": "minutes of timing, and MushroomRL in a venv of its own; its --quick mode runs "
     "in tests/test_benchmarks.py",
+    "python scripts/tune_classic_control.py": "12-60 minutes of sweeps; its --quick mode (grid and tile coding) runs in "
+    "tests/test_classic_control.py",
 }
 # Make targets that run as their recipes (read from the Makefile), the installation they depend on being CI's own.
 MAKE_RECIPES = ("make train",)
