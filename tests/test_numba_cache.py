@@ -59,8 +59,8 @@ def test_editing_a_called_file_recompiles_the_kernels_that_call_it(tmp_path: Pat
     assert second["updated_entries"] == first["updated_entries"]
     kernels = package / "common" / "kernels.py"
     source = kernels.read_text()
-    assert source.count("value = q[s, a] + learning_rate * delta") == 1
-    kernels.write_text(source.replace("value = q[s, a] + learning_rate * delta", "value = q[s, a] + 0.0 * delta"))
+    assert source.count("    step = learning_rate * delta") == 1
+    kernels.write_text(source.replace("    step = learning_rate * delta", "    step = 0.0 * delta"))
     edited = probe(tmp_path / "checkout", cache)
     assert edited["cache_misses"] > 0 and edited["cache_hits"] == 0
     assert edited["updated_entries"] == 0

@@ -10,7 +10,7 @@ table never grows while learning.
 parent's Q(·, a) is the estimate over the whole box the children now share, the best value either half has before
 any update tells them apart, and it leaves the greedy policy unchanged at the split (restarting the children from
 ``initial_q_value`` would forget what the leaf had learnt, and make the policy jump wherever the tree refines).
-The compiled step calls :func:`q_refine` after every model update that added nodes; the parent's row stays (an
+The compiled step calls :func:`~sb3_ertsq.representation.base.q_refine` after every model update that added nodes; the parent's row stays (an
 internal node is never read again).
 
 Only the tree methods learn with it, with ``planner="inline"``: the partition is the model's, and a planner
@@ -202,6 +202,7 @@ class TreePartition(Representation):
         return self._n_dims
 
     def kernel(self) -> Any:
+        """The partition as compiled code takes it (a ``TreePartitionArrays`` StructRef over the live tree)."""
         if getattr(self, "_kernel", None) is None:
             node_int, node_float = self._arrays()
             self._kernel = make_struct(TreePartitionArrays, {"node_int": node_int, "node_float": node_float})

@@ -53,7 +53,7 @@ POLICY_KWARGS = ("representation", "representation_kwargs")
 
 
 def check_policy_kwargs(policy_kwargs: Any, algorithm: str, supported: tuple[str, ...] = REPRESENTATIONS) -> None:
-    """``policy_kwargs`` of a tabular algorithm: None, or a dict of :data:`POLICY_KWARGS` (module docstring) naming a
+    """``policy_kwargs`` of a tabular algorithm: None, or a dict of ``POLICY_KWARGS`` (module docstring) naming a
     representation among the algorithm's ``supported`` ones."""
     if policy_kwargs is None:
         return
