@@ -10,8 +10,8 @@ table never grows while learning.
 parent's Q(·, a) is the estimate over the whole box the children now share, the best value either half has before
 any update tells them apart, and it leaves the greedy policy unchanged at the split (restarting the children from
 ``initial_q_value`` would forget what the leaf had learnt, and make the policy jump wherever the tree refines).
-The compiled step calls :func:`~sb3_ertsq.representation.base.q_refine` after every model update that added nodes; the parent's row stays (an
-internal node is never read again).
+The compiled step calls :func:`~sb3_ertsq.representation.base.q_refine` after every model update that added
+nodes; the parent's row stays (an internal node is never read again).
 
 Only the tree methods learn with it, with ``planner="inline"``: the partition is the model's, and a planner
 process changes it while the learner acts (docs/representations.md).
