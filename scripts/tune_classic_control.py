@@ -61,7 +61,16 @@ TILES = "policy_kwargs.representation_kwargs.tiles"
 # under MountainCar's and Acrobot's rewards of -1; CartPole's +1 per step needs a positive one to be)
 TILE_SEARCH: dict[str, dict[str, list[Any]]] = {
     "MountainCar-v0": {TILINGS: [4, 8, 16], TILES: [4, 6, 8, 10, 12], "initial_q_value": [0.0, 10.0]},
-    "Acrobot-v1": {TILINGS: [4, 8, 16], TILES: [3, 4, 5, 6], "initial_q_value": [0.0, 10.0]},
+    # Acrobot also searches Watkins's λ and γ up to 1: the book's tile-coded Acrobot learns undiscounted with traces
+    # (Sutton & Barto 1998, section 11.3: 48 tilings, γ = 1, λ = 0.9, ε = 0; Sutton 1996), and Q(0.8) was
+    # Acrobot's clear win in experiments/classic-control-tiles.yml
+    "Acrobot-v1": {
+        TILINGS: [4, 8, 16],
+        TILES: [3, 4, 5, 6],
+        "initial_q_value": [0.0, 10.0],
+        "gamma": [0.95, 0.99, 0.995, 1.0],
+        "trace_decay": [0.0, 0.5, 0.8, 0.9, 0.95],
+    },
     "CartPole-v1": {TILINGS: [4, 8, 16], TILES: [3, 4, 6, 8], "initial_q_value": [0.0, 20.0, 100.0]},
 }
 # the grid under tile coding (it indexes ΔQ and the plan counts per cell, which the tuned entries do not use)
@@ -179,6 +188,9 @@ def table(summaries: list[dict[str, Any]], tiles: bool = False) -> str:
     names: tuple[str, ...] = (TILINGS, TILES, "initial_q_value") if tiles else ("bins",)
     names += ("learning_rate", "gamma", "exploration_rate", "planning_steps")
     heading = "tilings, tiles, Q₀" if tiles else "bins"
+    heading += ", β, γ, ε, T" + (", λ" if tiles else "")
+    if tiles:
+        names += ("trace_decay",)
     lines = []
     for env_id in ENVS:
         rows = [s for s in summaries if s["env"] == env_id]
@@ -188,7 +200,7 @@ def table(summaries: list[dict[str, Any]], tiles: bool = False) -> str:
             f"### {env_id} ({ENVS[env_id]['budget']:,} steps per trial; searched: {searched(env_id, tiles)})",
             "",
             "| algorithm | best trial's return (its seed) | median of completed trials | complete / pruned / failed"
-            f" | study wall time | best {heading}, β, γ, ε, T |",
+            f" | study wall time | best {heading} |",
             "|---|---|---|---|---|---|",
         ]
         for algo in ALGOS:

@@ -32,6 +32,7 @@ from sb3_ertsq.experiment.sweep import (
     SweepSettings,
     resolve_storage,
     run_sweep,
+    sample_params,
     sampled_names,
     trial_value,
 )
@@ -257,7 +258,6 @@ def test_constructor_arguments_nest_dotted_names_without_touching_the_fixed_ones
     ("search", "fixed", "message"),
     [
         ({"policy_kwargs..tilings": [2]}, None, "a dotted name is argument.key"),
-        ({"gamma": [0.9, 0.99]}, None, "searches gamma already"),
         ({"bins": [4, 6]}, {"bins": 6}, "-p bins=... fixes it"),
         ({"bins": 6}, None, "non-empty list"),
         ({"bins": []}, None, "non-empty list"),
@@ -267,6 +267,22 @@ def test_constructor_arguments_nest_dotted_names_without_touching_the_fixed_ones
 def test_search_refuses_what_it_cannot_search(search, fixed, message):
     with pytest.raises(ExperimentError, match=message):
         SweepSettings("qlearning", "CartPole-v1", search=search, fixed=fixed)
+
+
+def test_search_replaces_the_range_of_a_parameter_the_sampler_searches():
+    search = {"gamma": [0.99, 1.0], "trace_decay": [0.0, 0.9]}
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for _ in range(20):
+        trial = study.ask()
+        params = sample_params(trial, "qlearning", search)
+        assert params["gamma"] in (0.99, 1.0) and params["trace_decay"] in (0.0, 0.9)
+        assert isinstance(trial.distributions["gamma"], optuna.distributions.CategoricalDistribution)
+        assert trial.distributions["gamma"].choices == (0.99, 1.0)
+        assert 0.05 <= params["learning_rate"] <= 1.0  # the sampler's own ranges elsewhere
+        study.tell(trial, 0.0)
+    seen = {trial.params["gamma"] for trial in study.trials}
+    assert seen == {0.99, 1.0}
+    SweepSettings("qlearning", "CartPole-v1", search=search)  # accepted
 
 
 def test_sampled_names_are_what_each_sampler_searches():

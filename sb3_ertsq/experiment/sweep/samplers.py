@@ -105,13 +105,37 @@ def sampled_names(algo: str) -> list[str]:
     return names.names
 
 
+class _Searched:
+    """A trial whose suggestions of the names in ``search`` are categorical over ``search``'s choices instead: the
+    sampler's own range of such a parameter is replaced (``--search gamma=[0.99,1.0]``)."""
+
+    def __init__(self, trial: Any, search: dict[str, list[Any]]) -> None:
+        self.trial, self.search = trial, search
+
+    def _suggest(self, kind: str, name: str, *args: Any, **kwargs: Any) -> Any:
+        if name in self.search:
+            return self.trial.suggest_categorical(name, self.search[name])
+        return getattr(self.trial, kind)(name, *args, **kwargs)
+
+    def suggest_float(self, name: str, *args: Any, **kwargs: Any) -> Any:
+        return self._suggest("suggest_float", name, *args, **kwargs)
+
+    def suggest_int(self, name: str, *args: Any, **kwargs: Any) -> Any:
+        return self._suggest("suggest_int", name, *args, **kwargs)
+
+    def suggest_categorical(self, name: str, choices: Any) -> Any:
+        return self._suggest("suggest_categorical", name, choices)
+
+
 def sample_params(trial: Any, algo: str, search: dict[str, list[Any]] | None = None) -> dict[str, Any]:
-    """``sample_<algo>_params(trial)`` plus one categorical choice per entry of ``search`` (``--search``); a dotted
-    name (``policy_kwargs.representation_kwargs.tilings``) is a value inside a dict argument
-    (:func:`constructor_arguments`)."""
-    params = SAMPLE_PARAMS[algo](trial)
-    for name, choices in (search or {}).items():
-        params[name] = trial.suggest_categorical(name, choices)
+    """``sample_<algo>_params(trial)`` with one categorical choice per entry of ``search`` (``--search``): a name the
+    sampler searches gets ``search``'s choices in place of its own range; any other is added. A dotted name
+    (``policy_kwargs.representation_kwargs.tilings``) is a value inside a dict argument (:func:`constructor_arguments`)."""
+    search = search or {}
+    params = SAMPLE_PARAMS[algo](_Searched(trial, search))
+    for name, choices in search.items():
+        if name not in params:
+            params[name] = trial.suggest_categorical(name, choices)
     return params
 
 

@@ -58,13 +58,8 @@ class SweepSettings:
         self._check_search()
 
     def _check_search(self) -> None:
-        searched = sampled_names(self.algo)
+        # a name the sampler searches too gets these choices in place of its own range (samplers.sample_params)
         for name, choices in (self.search or {}).items():
-            if name in searched:
-                raise ExperimentError(
-                    f"--search {name}: sample_{self.algo}_params searches {name} already; --search adds parameters it "
-                    f"does not search ({', '.join(searched)} are searched), or fix it for every trial with -p {name}=..."
-                )
             if name in (self.fixed or {}):
                 raise ExperimentError(f"--search {name}: -p {name}=... fixes it for every trial; give one of the two")
             if "." in name and not all(name.split(".")):
