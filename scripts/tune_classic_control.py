@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import re
 import statistics
 import tempfile
 import time
@@ -147,6 +148,20 @@ def run_studies(jobs: list[SweepSettings], workers: int, value_format: str = ".1
     return parallel_map(run_study, jobs, workers, on_result=progress)
 
 
+# the tuned entry's comment line that records its best trial's return (entry_block)
+SCORE_LINE = re.compile(r"^# best: trial \d+ \(seed \d+\), mean greedy return (-?[\d.]+) over", re.MULTILINE)
+
+
+def entry_score(path: Path, env_id: str) -> float | None:
+    """The best trial's return recorded in the tuned entry of ``env_id`` in ``path``; None when there is none."""
+    begin, end = f"# begin: tuned {env_id}", f"# end: tuned {env_id}"
+    text = path.read_text() if path.exists() else ""
+    if begin not in text or end not in text:
+        return None
+    found = SCORE_LINE.search(text.split(begin, 1)[1].split(end, 1)[0])
+    return float(found.group(1)) if found else None
+
+
 def put_entry(path: Path, env_id: str, block: str) -> None:
     """Write ``block`` as the tuned entry of ``env_id`` in ``path``, replacing the previous one (kept by markers)."""
     begin, end = f"# begin: tuned {env_id}", f"# end: tuned {env_id}"
@@ -163,13 +178,13 @@ def put_entry(path: Path, env_id: str, block: str) -> None:
     assert isinstance(content, dict) and env_id in content, f"{path}: the tuned entry of {env_id} did not land"
 
 
-def entry_block(summary: dict[str, Any], args: argparse.Namespace) -> str:
+def entry_block(summary: dict[str, Any], args: argparse.Namespace, commit: str) -> str:
     """The best trial's entry (as ``sb3-ertsq sweep`` writes it) under a comment saying where it comes from."""
     written = (Path(summary["output_dir"]) / f"{summary['algo']}.yml").read_text()
     body = "\n".join(line for line in written.splitlines() if not line.startswith("#"))
     first, last = trial_seed(args.seed, 0), trial_seed(args.seed, args.n_trials - 1)
     return (
-        f"# Tuned by scripts/tune_classic_control.py (commit {git_commit()}): {summary['trials']} trials of sb3-ertsq sweep\n"
+        f"# Tuned by scripts/tune_classic_control.py (commit {commit}): {summary['trials']} trials of sb3-ertsq sweep\n"
         f"# (TPE after {args.n_startup_trials} random, median pruner, trial seeds {first}-{last}), "
         f"{ENVS[summary['env']]['budget']:,} steps each;\n"
         f"# best: trial {summary['best_number']} (seed {summary['best_seed']}), mean greedy return "
@@ -184,7 +199,9 @@ def searched(env_id: str, tiles: bool) -> str:
     return ", ".join(f"{name.rsplit('.', 1)[-1]} {choices}" for name, choices in TILE_SEARCH[env_id].items())
 
 
-def table(summaries: list[dict[str, Any]], tiles: bool = False) -> str:
+def table(summaries: list[dict[str, Any]], tiles: bool = False, kept: dict[tuple[str, str], float] | None = None) -> str:
+    """The studies' table per env; ``kept``: (env, algo) whose earlier entry scored better and stays."""
+    kept = kept or {}
     names: tuple[str, ...] = (TILINGS, TILES, "initial_q_value") if tiles else ("bins",)
     names += ("learning_rate", "gamma", "exploration_rate", "planning_steps")
     heading = "tilings, tiles, Q₀" if tiles else "bins"
@@ -215,6 +232,12 @@ def table(summaries: list[dict[str, Any]], tiles: bool = False) -> str:
                     f"{s['best_seed']}) | {s['median_complete']:.1f} | {s['complete']} / {s['pruned']} / {s['fail']} | "
                     f"{s['seconds'] / 60:.1f} min | {chosen} |"
                 )
+        for (env, algo), score in kept.items():
+            if env == env_id:
+                lines += [
+                    "",
+                    f"`{ALGORITHMS[algo].__name__}` keeps its earlier entry (best trial {score:.1f} on the same trial seeds).",
+                ]
         lines.append("")
     return "\n".join(lines)
 
@@ -231,6 +254,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="studies run at once")
     parser.add_argument("--quick", action="store_true", help="2 trials of 2,000 steps, QLearning and ERTSQ, CartPole")
     parser.add_argument("--representation", choices=("grid", "tile_coding"), default="grid", help="how Q is represented")
+    parser.add_argument("--overwrite", action="store_true", help="write every study's best, even over a better entry")
     args = parser.parse_args()
     tiles = args.representation == "tile_coding"
     if tiles:
@@ -243,35 +267,75 @@ def main() -> None:
     jobs = [study_settings(algo, env_id, args, root) for env_id in order for algo in reversed(args.algos)]
     start = time.perf_counter()
 
+    commit = git_commit()  # before the entries below change the tree
     summaries = run_studies(jobs, args.workers)
     wall = time.perf_counter() - start
-    body = table(summaries, tiles)
-    print(body)
+    print(table(summaries, tiles))
     with open(root / "summary.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=[key for key in summaries[0] if key != "best_params"])
         writer.writeheader()
         writer.writerows({key: value for key, value in s.items() if key != "best_params"} for s in summaries)
     if args.quick:
         for s in summaries:
-            print(entry_block(s, args))
+            print(entry_block(s, args, commit))
         return
     folder = HYPERPARAMS / "tile_coding" if tiles else HYPERPARAMS
     folder.mkdir(exist_ok=True)
+    kept: dict[tuple[str, str], float] = {}
     for s in summaries:
-        put_entry(folder / f"{s['algo']}.yml", s["env"], entry_block(s, args))
-    info = machine()
+        path = folder / f"{s['algo']}.yml"
+        earlier = entry_score(path, s["env"])
+        # studies on the same trial seeds compete: an earlier entry whose best trial did better stays
+        if earlier is not None and earlier > s["best_value"] and not args.overwrite:
+            kept[(s["env"], s["algo"])] = earlier
+            print(f"  {s['env']} {s['algo']}: the earlier entry ({earlier:.1f}) stays", flush=True)
+            continue
+        put_entry(path, s["env"], entry_block(s, args, commit))
+    write_tuning_section(summaries, args, tiles, kept, commit, folder, wall, len(jobs))
+
+
+def write_tuning_section(
+    summaries: list[dict[str, Any]],
+    args: argparse.Namespace,
+    tiles: bool,
+    kept: dict[tuple[str, str], float],
+    commit: str,
+    folder: Path,
+    wall: float,
+    n_jobs: int,
+) -> None:
+    """The page's tuning section: this run's tables, and those of the envs it did not tune from the run before."""
     section = "tuning-tile-coding" if tiles else "tuning"
+    begin, end = f"<!-- begin: {section} -->", f"<!-- end: {section} -->"
+    text = DEFAULT_OUTPUT.read_text() if DEFAULT_OUTPUT.exists() else ""
+    earlier = text.split(begin, 1)[1].split(end, 1)[0] if begin in text and end in text else ""
+    others = [
+        "### " + part.strip()
+        for part in earlier.split("\n### ")[1:]
+        if part.split(" ", 1)[0] in ENVS and part.split(" ", 1)[0] not in args.envs
+    ]
+    before = re.search(r"commit (\w+)", earlier)
+    info = machine()
     title = "## Tuning with tile coding\n\n" if tiles else "## Tuning (issue 11)\n\n"
     command = "python scripts/tune_classic_control.py" + (" --representation tile_coding" if tiles else "")
+    if set(args.envs) != set(ENVS):
+        command += " --envs " + " ".join(args.envs)
     header = title + (
-        f"Written by `{command} --n-trials {args.n_trials}`, commit {git_commit()}, "
+        f"Written by `{command} --n-trials {args.n_trials}`, commit {commit}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {info['cpu']} ({info['usable_cores']} usable cores); "
-        f"{len(jobs)} studies in {wall / 60:.1f} min, {args.workers} at a time. Each study: {args.n_trials} trials "
+        f"{n_jobs} studies in {wall / 60:.1f} min, {args.workers} at a time. Each study: {args.n_trials} trials "
         f"of `sb3-ertsq sweep` (TPE after {args.n_startup_trials} random trials, median pruner over "
         f"{args.n_evaluations} evaluations), scored by the mean greedy return of {args.n_eval_episodes} episodes at "
-        f"the end of the trial's budget. The best entries are in `{folder.relative_to(ROOT)}/<algo>.yml`; a best trial's "
+        f"the end of the trial's budget. The best entries are in `{folder.relative_to(ROOT)}/<algo>.yml`; an earlier "
+        "entry whose best trial did better (on the same trial seeds) stays unless `--overwrite`. A best trial's "
         "return is the maximum of 30 noisy draws, so it overstates what the entry does on fresh seeds (next section)."
     )
+    if others:
+        header += (
+            f" The tables of {', '.join(part.split(' ', 2)[1] for part in others)} are from the run before"
+            f"{f' (commit {before.group(1)})' if before else ''}."
+        )
+    body = "\n\n".join([table(summaries, tiles, kept).rstrip(), *others])
     update_section(
         DEFAULT_OUTPUT, section, header + "\n\n" + body, "Classic control: gymnasium's MountainCar, Acrobot, CartPole"
     )
