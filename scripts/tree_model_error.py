@@ -77,7 +77,7 @@ def transitions(model: ERTSQ, env_id: str, n: int, seed: int) -> tuple[np.ndarra
     for _ in range(n):
         points, cells, _ = model.policy.observation_states(observation)
         action = int(model.policy.greedy_actions(points, cells)[0])
-        if rng.random() < model.exploration_rate:
+        if rng.random() < model.epsilon:
             action = int(rng.integers(env.action_space.n))  # type: ignore[attr-defined]
         following, reward, terminated, truncated, _ = env.step(action)
         states.append(observation)
