@@ -1,24 +1,25 @@
 # Tile-coded entries (policy_kwargs representation: tile_coding) for gymnasium's classic control, tuned by
 # scripts/tune_classic_control.py --representation tile_coding; read by specs with hyperparams: yaml/tile_coding.
 # begin: tuned Acrobot-v1
-# Tuned by scripts/tune_classic_control.py (commit 973685b): 30 trials of sb3-ertsq sweep
+# Tuned by scripts/tune_classic_control.py (commit 1e8ea90): 30 trials of sb3-ertsq sweep
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
-# best: trial 24 (seed 24), mean greedy return -115.8 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+# best: trial 21 (seed 21), mean greedy return -105.4 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
   policy: TabularPolicy
   bins: 4
   policy_kwargs:
     representation: tile_coding
     representation_kwargs:
-      tilings: 16
-      tiles: 6
-  learning_rate: 0.05015461108245173
+      tilings: 8
+      tiles: 3
+  learning_rate: 0.1170901948575972
   gamma: 0.995
-  exploration_rate: 0.0132571495362887
-  planning_steps: 15
-  buffer_size: 100000
+  exploration_rate: 0.029356358304581973
+  planning_steps: 5
+  buffer_size: 10000
   replacement: time
   initial_q_value: 0.0
+  trace_decay: 0.0
   n_timesteps: 100000
 # end: tuned Acrobot-v1
 

@@ -1,21 +1,22 @@
 # Tile-coded entries (policy_kwargs representation: tile_coding) for gymnasium's classic control, tuned by
 # scripts/tune_classic_control.py --representation tile_coding; read by specs with hyperparams: yaml/tile_coding.
 # begin: tuned Acrobot-v1
-# Tuned by scripts/tune_classic_control.py (commit 973685b): 31 trials of sb3-ertsq sweep
+# Tuned by scripts/tune_classic_control.py (commit 1e8ea90): 30 trials of sb3-ertsq sweep
 # (TPE after 10 random, median pruner, trial seeds 0-29), 100,000 steps each;
-# best: trial 29 (seed 29), mean greedy return -113.6 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
+# best: trial 18 (seed 18), mean greedy return -84.2 over 5 episodes. Evaluated on other seeds in docs/classic-control.md.
 Acrobot-v1:
   policy: TabularPolicy
   bins: 4
   policy_kwargs:
     representation: tile_coding
     representation_kwargs:
-      tilings: 8
-      tiles: 3
-  learning_rate: 0.15488036157658636
-  gamma: 0.99
-  exploration_rate: 0.04821302591521804
+      tilings: 16
+      tiles: 5
+  learning_rate: 0.6085438271946004
+  gamma: 1.0
+  exploration_rate: 0.02352798386627498
   initial_q_value: 0.0
+  trace_decay: 0.8
   n_timesteps: 100000
 # end: tuned Acrobot-v1
 
