@@ -398,3 +398,23 @@ def test_the_paired_plot_draws_a_point_outside_its_percentile_interval(reported:
     outside = Comparison("dynaq", PairedDifference(-3.0, -2.0, 4.0, -1, 5, 0.5), 0.5, "no difference found", None)
     path = plot_paired(spec, car, {"first_crossing": ("t", False, [outside])}, "qlearning", tmp_path / "p.png")
     assert Path(path).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_code_state_ignores_the_committed_experiment_outputs(tmp_path):
+    from sb3_ertsq.experiment.provenance import OUTPUTS, code_state
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / OUTPUTS / "spec").mkdir(parents=True)
+    (tmp_path / OUTPUTS / "spec" / "log.txt").write_text("first\n")
+    (tmp_path / "code.py").write_text("x = 1\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "start")
+    assert code_state(tmp_path)["clean"] is True
+    (tmp_path / OUTPUTS / "spec" / "log.txt").write_text("first\nresumed\n")  # a run appends to its log
+    assert code_state(tmp_path)["clean"] is True
+    (tmp_path / "code.py").write_text("x = 2\n")
+    state = code_state(tmp_path)
+    assert state["clean"] is False and state["commit"] and len(str(state["commit"])) == 40

@@ -15,14 +15,20 @@ VERSIONED = ("sb3-ertsq", "stable-baselines3", "gymnasium", "numba", "numpy", "t
 REPOSITORY = Path(__file__).resolve().parents[2]
 
 
+# The committed experiment outputs (records, logs): a run into its own results folder changes them, not the code
+OUTPUTS = "experiments/results"
+
+
 def code_state(root: Path = REPOSITORY) -> dict[str, str | bool | None]:
-    """The checkout's full commit and whether its tracked files are unchanged (``None`` for both outside a checkout)."""
+    """The checkout's full commit and whether its tracked files are unchanged (``None`` for both outside a checkout);
+    the committed experiment outputs under :data:`OUTPUTS` do not count (resuming an experiment in its own results
+    folder appends to its log there)."""
     try:
         commit = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True, timeout=30
         ).stdout.strip()
         changes = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", ".", f":(exclude){OUTPUTS}"],
             capture_output=True,
             text=True,
             check=True,
