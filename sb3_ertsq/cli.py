@@ -298,6 +298,9 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n-timesteps", type=int, default=50_000, help="the budget of each trial")
     parser.add_argument("--n-evaluations", type=int, default=5, help="intermediate reports per trial (for pruning)")
     parser.add_argument("--n-eval-episodes", type=int, default=5, help="greedy episodes per evaluation (other envs)")
+    parser.add_argument(
+        "--seeds-per-trial", type=int, default=1, help="seeds each trial learns from; its value is the mean of their scores"
+    )
     parser.add_argument("--sampler", default="tpe", choices=["tpe", "random"])
     parser.add_argument("--pruner", default="median", choices=["median", "halving", "none"])
     parser.add_argument("--n-startup-trials", type=int, default=5)
@@ -369,6 +372,7 @@ def _run_sweep(namespace: argparse.Namespace) -> int:
             n_timesteps=namespace.n_timesteps,
             n_evaluations=namespace.n_evaluations,
             n_eval_episodes=namespace.n_eval_episodes,
+            seeds_per_trial=namespace.seeds_per_trial,
             sampler=namespace.sampler,
             pruner=namespace.pruner,
             n_startup_trials=namespace.n_startup_trials,

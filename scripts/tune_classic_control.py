@@ -41,7 +41,7 @@ from sb3_ertsq.experiment import ALGORITHMS
 from sb3_ertsq.experiment.protocol import parallel_map
 from sb3_ertsq.experiment.provenance import git_commit, machine
 from sb3_ertsq.experiment.report import update_section
-from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep, trial_seed
+from sb3_ertsq.experiment.sweep import SweepSettings, run_sweep, trial_seed, trial_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "docs" / "classic-control.md"
@@ -100,6 +100,7 @@ def study_settings(algo: str, env_id: str, args: argparse.Namespace, root: Path)
         n_timesteps=2_000 if args.quick else ENVS[env_id]["budget"],
         n_evaluations=args.n_evaluations,
         n_eval_episodes=args.n_eval_episodes,
+        seeds_per_trial=args.seeds_per_trial,
         n_startup_trials=args.n_startup_trials,
         seed=args.seed,
         output_dir=str(root / env_id / algo),
@@ -182,13 +183,15 @@ def entry_block(summary: dict[str, Any], args: argparse.Namespace, commit: str) 
     """The best trial's entry (as ``sb3-ertsq sweep`` writes it) under a comment saying where it comes from."""
     written = (Path(summary["output_dir"]) / f"{summary['algo']}.yml").read_text()
     body = "\n".join(line for line in written.splitlines() if not line.startswith("#"))
-    first, last = trial_seed(args.seed, 0), trial_seed(args.seed, args.n_trials - 1)
+    first, last = trial_seed(args.seed, 0), trial_seeds(args.seed, args.n_trials - 1, args.seeds_per_trial)[-1]
     return (
         f"# Tuned by scripts/tune_classic_control.py (commit {commit}): {summary['trials']} trials of sb3-ertsq sweep\n"
         f"# (TPE after {args.n_startup_trials} random, median pruner, trial seeds {first}-{last}), "
         f"{ENVS[summary['env']]['budget']:,} steps each;\n"
         f"# best: trial {summary['best_number']} (seed {summary['best_seed']}), mean greedy return "
-        f"{summary['best_value']:.1f} over {args.n_eval_episodes} episodes. Evaluated on other seeds in "
+        f"{summary['best_value']:.1f} over {args.n_eval_episodes} episodes"
+        + (f" (the mean of its {args.seeds_per_trial} seeds)" if args.seeds_per_trial > 1 else "")
+        + ". Evaluated on other seeds in "
         "docs/classic-control.md.\n" + body
     )
 
@@ -254,6 +257,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="studies run at once")
     parser.add_argument("--quick", action="store_true", help="2 trials of 2,000 steps, QLearning and ERTSQ, CartPole")
     parser.add_argument("--representation", choices=("grid", "tile_coding"), default="grid", help="how Q is represented")
+    parser.add_argument(
+        "--seeds-per-trial", type=int, default=1, help="seeds each trial learns from (the committed entries: 1)"
+    )
     parser.add_argument("--overwrite", action="store_true", help="write every study's best, even over a better entry")
     args = parser.parse_args()
     tiles = args.representation == "tile_coding"

@@ -34,6 +34,8 @@ from sb3_ertsq.experiment.sweep import (
     run_sweep,
     sample_params,
     sampled_names,
+    trial_seed,
+    trial_seeds,
     trial_value,
 )
 from sb3_ertsq.experiment.sweep.samplers import constructor_arguments
@@ -75,6 +77,34 @@ def test_a_sweep_writes_its_results_and_the_best_entry_reproduces_its_value(tmp_
     assert trial_value(settings, entry, best.user_attrs["seed"]) == best.value
     for plot in ("history.png", "importance.png"):
         assert (tmp_path / plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_trial_of_several_seeds_is_the_mean_of_its_seeds_scores(tmp_path):
+    settings = SweepSettings(
+        "qlearning",
+        "MountainCarEnv-v0",
+        n_trials=2,
+        n_timesteps=40_000,
+        n_evaluations=2,
+        seeds_per_trial=3,
+        pruner="none",
+        output_dir=str(tmp_path),
+    )
+    study = run_sweep(settings, log=quiet)
+    trials = study.get_trials()
+    assert [t.user_attrs["seeds"] for t in trials] == [[0, 1, 2], [3, 4, 5]] == [trial_seeds(0, k, 3) for k in (0, 1)]
+    for trial in trials:
+        values = trial.user_attrs["seed_values"]
+        assert len(set(values)) > 1  # the seeds differ: the mean is not one seed's score
+        assert trial.value == pytest.approx(float(np.mean(values)))
+        # each seed's score is the run that seed alone gives
+        arguments = dict(trial.params)
+        assert values[2] == trial_value(settings, arguments, trial.user_attrs["seeds"][2])
+    assert "seeds [" in (tmp_path / "qlearning.yml").read_text().splitlines()[0]
+    assert study.user_attrs[STUDY_SETTINGS_ATTR]["seeds_per_trial"] == 3
+    assert trial_seeds(7, 4) == [trial_seed(7, 4)]  # one seed per trial: the seeds of before
+    with pytest.raises(ExperimentError, match="seeds_per_trial must be an int >= 1"):
+        SweepSettings("qlearning", "MountainCarEnv-v0", seeds_per_trial=0)
 
 
 def test_rerunning_the_command_resumes_the_study_within_the_total_budget(tmp_path):

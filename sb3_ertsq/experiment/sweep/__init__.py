@@ -11,7 +11,7 @@ from sb3_ertsq.experiment.sweep.results import dump_entry, write_results
 from sb3_ertsq.experiment.sweep.samplers import SAMPLE_PARAMS, sample_params, sampled_names
 from sb3_ertsq.experiment.sweep.settings import PRUNERS, SAMPLERS, SweepSettings
 from sb3_ertsq.experiment.sweep.storage import Heartbeat, reap_dead_trials, resolve_storage
-from sb3_ertsq.experiment.sweep.study import objective, run_sweep, trial_seed, trial_value
+from sb3_ertsq.experiment.sweep.study import objective, run_sweep, trial_seed, trial_seeds, trial_value
 
 __all__ = [
     "PRUNERS",
@@ -27,6 +27,7 @@ __all__ = [
     "sample_params",
     "sampled_names",
     "trial_seed",
+    "trial_seeds",
     "trial_value",
     "write_results",
 ]

@@ -46,7 +46,9 @@ def write_results(study: Any, settings: SweepSettings) -> None:
         entry["env_kwargs"] = settings.env_kwargs  # sb3-ertsq train and rl-zoo3 make the env with them
     metric = "minus the mean episode length" if settings.paper_metric else "the mean greedy return"
     header = (
-        f"# Best of study {settings.name}: trial {best.number}, value {best.value:.6g}, seed {best.user_attrs.get('seed')}\n"
+        f"# Best of study {settings.name}: trial {best.number}, value {best.value:.6g}, "
+        + (f"seeds {best.user_attrs['seeds']}" if best.user_attrs.get("seeds") else f"seed {best.user_attrs.get('seed')}")
+        + "\n"
         f"# (sb3-ertsq sweep; objective: {metric})\n"
     )
     (output / f"{settings.algo}.yml").write_text(header + dump_entry(settings.env, entry))

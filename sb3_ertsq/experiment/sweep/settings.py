@@ -28,6 +28,7 @@ class SweepSettings:
     n_timesteps: int = 50_000
     n_evaluations: int = 5
     n_eval_episodes: int = 5
+    seeds_per_trial: int = 1  # seeds each trial learns from; its value is the mean of their scores
     sampler: str = "tpe"
     pruner: str = "median"
     n_startup_trials: int = 5
@@ -43,7 +44,14 @@ class SweepSettings:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ExperimentError(f"unknown algorithm {self.algo!r}; choose from {', '.join(ALGORITHMS)}")
-        for name, low in (("n_trials", 1), ("n_jobs", 1), ("n_timesteps", 1), ("n_evaluations", 1), ("n_eval_episodes", 1)):
+        for name, low in (
+            ("n_trials", 1),
+            ("n_jobs", 1),
+            ("n_timesteps", 1),
+            ("n_evaluations", 1),
+            ("n_eval_episodes", 1),
+            ("seeds_per_trial", 1),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ExperimentError(f"{name} must be an int >= {low}, got {value!r}")
@@ -93,6 +101,8 @@ class SweepSettings:
         }
         if self.env_kwargs:  # (only when given: a study of an earlier version, without it, resumes as it was)
             settings["env_kwargs"] = self.env_kwargs
+        if self.seeds_per_trial != 1:  # (likewise)
+            settings["seeds_per_trial"] = self.seeds_per_trial
         return json.loads(json.dumps(settings))  # as the storage gives it back (tuples as lists)
 
     @property

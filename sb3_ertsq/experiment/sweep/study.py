@@ -11,8 +11,10 @@ study over machines. docs/sweeps.md says how, and what the objective is:
   reported at each of ``--n-evaluations`` points (so pruning works for both).
 
 Each trial's seed comes from the study seed and the trial number (``trial.user_attrs["seed"]``), so a trial can be
-rerun exactly; a trial that raises (a NaN reward, a bad combination of settings) ends FAIL with the reason in
-``trial.user_attrs["fail_reason"]`` and the sweep goes on.
+rerun exactly; with ``--seeds-per-trial K`` a trial learns from K consecutive seeds (``trial.user_attrs["seeds"]``,
+their scores in ``"seed_values"``) and its value is their mean, pruned on the first seed's reports. A trial that
+raises (a NaN reward, a bad combination of settings) ends FAIL with the reason in ``trial.user_attrs["fail_reason"]``
+and the sweep goes on.
 """
 
 from __future__ import annotations
@@ -43,6 +45,14 @@ from sb3_ertsq.experiment.sweep.storage import Heartbeat, journal_path, rdb_stor
 def trial_seed(study_seed: int, trial_number: int) -> int:
     """A trial's seed: from the study seed and the trial number, so that a trial can be rerun exactly."""
     return (study_seed * 1_000_003 + trial_number) % 2**31
+
+
+def trial_seeds(study_seed: int, trial_number: int, seeds_per_trial: int = 1) -> list[int]:
+    """The seeds of a trial that learns from ``seeds_per_trial`` of them: consecutive, trial k's after trial k - 1's
+    (study seed 0, 3 per trial: trial 0 learns from 0, 1, 2, trial 1 from 3, 4, 5); one per trial is
+    :func:`trial_seed`."""
+    first = trial_seed(study_seed, trial_number * seeds_per_trial)
+    return [(first + j) % 2**31 for j in range(seeds_per_trial)]
 
 
 def _sampler(settings: SweepSettings) -> Any:
@@ -183,10 +193,20 @@ class Objective:
             # a retried trial keeps the seed of the trial it repeats, so it can finish what that one would have
             seed = trial.user_attrs.get("seed")
             if seed is None:
-                seed = trial_seed(settings.seed, trial.number)
+                seed = trial_seeds(settings.seed, trial.number, settings.seeds_per_trial)[0]
                 trial.set_user_attr("seed", seed)
             params = sample_params(trial, settings.algo, settings.search)
-            value = trial_value(settings, params, seed, trial)
+            if settings.seeds_per_trial == 1:
+                value = trial_value(settings, params, seed, trial)
+            else:
+                seeds = [(seed + j) % 2**31 for j in range(settings.seeds_per_trial)]
+                trial.set_user_attr("seeds", seeds)
+                # the first seed reports (and may be pruned); the others learn to the end, and the trial's value is
+                # the mean of every seed's score, so that one lucky seed does not pick the entry
+                values = [trial_value(settings, params, seeds[0], trial)]
+                values += [trial_value(settings, params, other) for other in seeds[1:]]
+                trial.set_user_attr("seed_values", values)
+                value = float(np.mean(values))
             if trial_taken(trial):  # taken over after its last report
                 raise TrialTakenError(f"trial {trial.number} was taken over by another worker")
         except Exception as error:
