@@ -1,0 +1,153 @@
+"""``learn()`` against the all-numba limit: how much of each algorithm's time is the per-step Python loop.
+
+``learn()`` steps the env, enters the algorithm's compiled step and calls the callbacks once per VecEnv step, in
+Python (``TabularAlgorithm._learn_loop``). The limit is one compiled loop over the same two kernels and the same
+arrays: :func:`~sb3_ertsq.vec_env.native_kernels.vec_step` (the native env, Monitor's episode statistics and the
+auto-reset) then the step kernel, with no callback, no info dicts, no schedule refresh in between. What it gains
+over ``learn()`` is what chunked learning (issue 27: many steps per compiled call) can at most win.
+
+For each algorithm at the paper's settings on MazeEnv-v0 and MountainCarEnv-v0: two models from one seed, each
+warmed up by ``learn(--warmup)`` (compiling everything), then timed over ``--steps`` more steps, ``learn()`` on one and
+the compiled loop on the other, ``--repeats`` times, interleaved; the report gives medians.
+
+    python benchmarks/bench_learn_loop.py            # writes its section of docs/benchmarks.md (~3 min on 2 cores)
+    python benchmarks/bench_learn_loop.py --quick    # brief, prints only
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numba as nb
+import numpy as np
+
+from sb3_ertsq.experiment import ALGORITHMS, paper_hyperparams
+from sb3_ertsq.experiment.provenance import git_commit, machine
+from sb3_ertsq.experiment.report import update_section
+from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
+from sb3_ertsq.vec_env.native_kernels import vec_step
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
+ENVS = ("MazeEnv-v0", "MountainCarEnv-v0")
+
+
+@nb.njit(error_model="numpy")
+def compiled_loop(kernel: Any, struct: Any, actions: Any, ints: Any, floats: Any, flags: Any, n_steps: int) -> tuple[int, int]:
+    """``n_steps`` of (env step, algorithm step) in one compiled call: (steps taken, episodes ended); stops at a
+    step the kernel refuses."""
+    episodes = 0
+    for step in range(n_steps):
+        episodes += vec_step(actions, ints, floats, flags)
+        if kernel(struct) != 0:
+            return step + 1, episodes
+    return n_steps, episodes
+
+
+class Case:
+    """One algorithm on one env: a model timed through ``learn()`` and a twin timed through :func:`compiled_loop`."""
+
+    def __init__(self, algo: str, env_id: str, warmup: int) -> None:
+        self.algo, self.env_id = algo, env_id
+        settings = paper_hyperparams(algo, env_id)
+        self.learner: Any = ALGORITHMS[algo](env_id, seed=0, **settings)
+        self.learner.learn(warmup)
+        twin: Any = ALGORITHMS[algo](env_id, seed=0, **settings)
+        twin.learn(warmup)
+        source = twin._transition_source()
+        state = np.array(twin._last_obs[STATE_KEY], dtype=np.float64).reshape(source.n_envs, source.n_dims)
+        cell = np.array(twin._last_obs[CELL_KEY], dtype=np.int64).reshape(source.n_envs)
+        self.actions = np.zeros(source.n_envs, dtype=np.int64)
+        self.struct = twin._bind_kernel(source, state, cell, self.actions).args[0]
+        self.kernel = twin._step_kernel()
+        self.arrays = (source._ints, source._floats, source._flags)
+        self.twin = twin
+        self.loop(1)  # compiles the loop for this kernel and struct
+
+    def loop(self, n: int) -> tuple[int, int]:
+        return compiled_loop(self.kernel, self.struct, self.actions, *self.arrays, n)  # type: ignore[no-any-return]
+
+    def time_learn(self, n: int) -> float:
+        start = time.perf_counter()
+        self.learner.learn(n, reset_num_timesteps=False, log_interval=None)
+        return n / (time.perf_counter() - start)
+
+    def time_loop(self, n: int) -> float:
+        start = time.perf_counter()
+        taken, _ = self.loop(n)
+        seconds = time.perf_counter() - start
+        if taken != n:
+            raise RuntimeError(f"{self.algo} on {self.env_id}: the compiled loop stopped at a refused step ({taken})")
+        return n / seconds
+
+    def close(self) -> None:
+        self.learner.close()
+        self.twin.close()
+
+
+def measure(algos: list[str], envs: list[str], steps: int, warmup: int, repeats: int) -> list[dict[str, Any]]:
+    cases = [Case(algo, env_id, warmup) for env_id in envs for algo in algos]
+    learn: dict[int, list[float]] = {k: [] for k in range(len(cases))}
+    loop: dict[int, list[float]] = {k: [] for k in range(len(cases))}
+    for _ in range(repeats):
+        for k, case in enumerate(cases):
+            learn[k].append(case.time_learn(steps))
+            loop[k].append(case.time_loop(steps))
+    rows = []
+    for k, case in enumerate(cases):
+        a, b = statistics.median(learn[k]), statistics.median(loop[k])
+        rows.append({"algo": case.algo, "env": case.env_id, "learn": a, "loop": b, "gap": b / a})
+        case.close()
+    return rows
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    lines = [
+        "| algorithm | env | `learn()` steps/s | all-numba loop steps/s | the loop / `learn()` |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        name = ALGORITHMS[row["algo"]].__name__
+        lines.append(f"| `{name}` | {row['env']} | {row['learn']:,.0f} | {row['loop']:,.0f} | {row['gap']:.1f}x |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algos", nargs="+", default=list(ALGORITHMS), choices=list(ALGORITHMS))
+    parser.add_argument("--envs", nargs="+", default=list(ENVS), choices=list(ENVS))
+    parser.add_argument("--steps", type=int, default=100_000, help="steps per timing")
+    parser.add_argument("--warmup", type=int, default=5_000, help="steps learnt before timing (compiles everything)")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="2,000 steps, 1 repeat, QLearning and ERTSQ; printed only")
+    parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
+    args = parser.parse_args()
+    if args.quick:
+        args.steps, args.warmup, args.repeats, args.algos = 2_000, 500, 1, ["qlearning", "ertsq"]
+    start = time.perf_counter()
+    rows = measure(args.algos, args.envs, args.steps, args.warmup, args.repeats)
+    body = table(rows)
+    print(body)
+    if args.quick:
+        return
+    info = machine()
+    header = (
+        "## learn() against the all-numba limit\n\n"
+        f"Written by `python benchmarks/bench_learn_loop.py`, commit {git_commit()}, "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {info['cpu']} ({info['usable_cores']} usable cores), "
+        f"{(time.perf_counter() - start) / 60:.1f} min. Each algorithm at the paper's settings (inline planning), one "
+        f"env copy: `learn()` of {args.steps:,} steps (no callback, no logging) against one compiled loop over the same "
+        "env step (`vec_step`: the native env with Monitor's statistics and the auto-reset) and the same step kernel "
+        f"on a twin model, after {args.warmup:,} warm-up steps each; medians of {args.repeats} interleaved timings. "
+        "The last column is what chunked learning (many steps per compiled call) can at most gain; the loop skips "
+        "only Python's per-step work (the callback call, the info dicts, the schedule countdown), not any learning."
+    )
+    update_section(args.output, "learn-loop", header + "\n\n" + body, "Benchmarks")
+
+
+if __name__ == "__main__":
+    main()
