@@ -61,7 +61,8 @@ class Case:
         source = twin._transition_source()
         state = np.array(twin._last_obs[STATE_KEY], dtype=np.float64).reshape(source.n_envs, source.n_dims)
         cell = np.array(twin._last_obs[CELL_KEY], dtype=np.int64).reshape(source.n_envs)
-        self.actions = np.zeros(source.n_envs, dtype=np.int64)
+        # the ε-greedy actions the last step chose, as learn() goes on from them
+        self.actions = np.array(twin._pending_actions[1], dtype=np.int64)
         self.struct = twin._bind_kernel(source, state, cell, self.actions).args[0]
         self.kernel = twin._step_kernel()
         self.arrays = (source._ints, source._floats, source._flags)
@@ -69,7 +70,7 @@ class Case:
         self.loop(1)  # compiles the loop for this kernel and struct
 
     def loop(self, n: int) -> tuple[int, int]:
-        return compiled_loop(self.kernel, self.struct, self.actions, *self.arrays, n)  # type: ignore[no-any-return]
+        return compiled_loop(self.kernel, self.struct, self.actions, *self.arrays, n)
 
     def time_learn(self, n: int) -> float:
         start = time.perf_counter()

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+import numpy as np
 import pytest
 from scripts_util import load_script
 
@@ -137,3 +138,36 @@ def test_representations_quick_run_times_every_algorithm_and_representation(tmp_
     assert len(rows) == 6 + 5 + 3
     assert all(row.split("|")[6].strip() == "1.00x" for row in rows if "| grid |" in row)
     assert sum("tree_partition" in row for row in rows) == 3 and not page.exists()
+
+
+@pytest.mark.parametrize("algo", ["qlearning", "ertsq"])
+def test_the_all_numba_loop_learns_exactly_what_learn_does(algo: str) -> None:
+    """The limit `bench_learn_loop.py` times is the same learning: its compiled loop over the env step and the step
+    kernel leaves the twin's Q-table bit for bit where `learn()` leaves the learner's."""
+    bench = load_script(ROOT / "benchmarks" / "bench_learn_loop.py")
+    case = bench.Case(algo, "MountainCarEnv-v0", 500)
+    try:
+        # the twin's loop took one step at set-up (compiling it): the learner takes it too
+        case.learner.learn(1, reset_num_timesteps=False, log_interval=None)
+        case.time_learn(3_000)
+        case.time_loop(3_000)
+        assert not np.array_equal(case.learner.q_table, np.zeros_like(case.learner.q_table))
+        assert np.array_equal(case.learner.q_table, case.twin.q_table)
+    finally:
+        case.close()
+
+
+def test_learn_loop_quick_run_prints_every_case(tmp_path: Path) -> None:
+    """`bench_learn_loop.py --quick` exits 0, prints a row per algorithm and env with the gap, and writes nothing."""
+    page = tmp_path / "benchmarks.md"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_learn_loop.py"), "--quick", "--output", str(page)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| `")]
+    assert len(rows) == 4 and all(row.rstrip().endswith("x |") for row in rows)
+    assert not page.exists()
