@@ -327,7 +327,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="*",
         metavar="KEY=[CHOICES]",
         default=[],
-        help="a categorical parameter to search besides the algorithm's own (e.g. 'bins=[6, 10, 20]')",
+        help="a categorical parameter to search (e.g. 'bins=[6, 10, 20]'); replaces the sampler's range of one it searches",
     )
     parser.set_defaults(command_parser=parser)
 
