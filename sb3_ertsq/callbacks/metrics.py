@@ -25,6 +25,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HParam
 
+from sb3_ertsq.callbacks.periods import NEVER, calls_until_multiple, earliest, skip_calls
 from sb3_ertsq.core.validation import check_int
 
 if TYPE_CHECKING:
@@ -60,6 +61,14 @@ class PeriodicCallback(BaseCallback):
             return True
         self.num_timesteps = self.model.num_timesteps
         return self._on_step()
+
+    def calls_until_due(self) -> int:
+        """The next call whose count is a multiple of ``freq`` (sb3_ertsq.callbacks.periods)."""
+        return calls_until_multiple(self.n_calls, self.freq)
+
+    def skip_calls(self, n: int, num_timesteps: int) -> None:
+        # as on_step: the calls in between only count
+        self.n_calls += n
 
 
 class LearnerStatsCallback(PeriodicCallback):
@@ -190,6 +199,12 @@ class HParamCallback(BaseCallback):
         # Nothing to do once training has started.
         return True
 
+    def calls_until_due(self) -> int:
+        return NEVER
+
+    def skip_calls(self, n: int, num_timesteps: int) -> None:
+        pass  # on_step does not count either
+
     def _on_step(self) -> bool:
         return True
 
@@ -227,3 +242,16 @@ class LoggingCallbackList(CallbackList):
             callback.n_calls = self.n_calls - 1
             go_on = callback.on_step() and go_on
         return go_on
+
+    def calls_until_due(self) -> int | None:
+        """The next call shared by ``freq`` of every child, or the first due among children stepped on every call
+        (sb3_ertsq.callbacks.periods)."""
+        if self._gate > 1:
+            return calls_until_multiple(self.n_calls, self._gate)
+        return earliest(self._stepped)
+
+    def skip_calls(self, n: int, num_timesteps: int) -> None:
+        self.n_calls += n
+        if self._gate == 1:
+            for callback in self._stepped:
+                skip_calls(callback, n, num_timesteps)

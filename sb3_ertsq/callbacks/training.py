@@ -10,6 +10,7 @@ from pathlib import Path
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
 from sb3_ertsq.callbacks.metrics import PeriodicCallback
+from sb3_ertsq.callbacks.periods import NEVER, calls_until_multiple
 from sb3_ertsq.core.validation import check_int, check_real
 
 
@@ -61,6 +62,13 @@ class EpisodesToThresholdCallback(BaseCallback):
             return True
         self.num_timesteps = self.model.num_timesteps
         return self._on_step()
+
+    def calls_until_due(self) -> int:
+        """Only episode ends matter (sb3_ertsq.callbacks.periods)."""
+        return NEVER
+
+    def skip_calls(self, n: int, num_timesteps: int) -> None:
+        self.n_calls += n
 
     def _on_step(self) -> bool:
         episodes = int(self.model._episode_num)
@@ -158,6 +166,13 @@ class PeriodicProgressBarCallback(ProgressBarCallback):
         if self.n_calls % self.freq:
             return True
         return self._on_step()
+
+    def calls_until_due(self) -> int:
+        """The next call whose count is a multiple of ``freq`` (sb3_ertsq.callbacks.periods)."""
+        return calls_until_multiple(self.n_calls, self.freq)
+
+    def skip_calls(self, n: int, num_timesteps: int) -> None:
+        self.n_calls += n
 
     def _on_step(self) -> bool:
         now = self.model.num_timesteps

@@ -27,7 +27,9 @@ from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
 from sb3_ertsq.callbacks.defaults import attach_default_callbacks
+from sb3_ertsq.callbacks.periods import calls_until_due, skip_calls
 from sb3_ertsq.common import save_util
+from sb3_ertsq.common.chunks import FIRST_CHUNK_STEPS, bind_chunk, chunk_size
 from sb3_ertsq.common.kernels import (
     N_STATS,
     STAT_PLANNING_TD,
@@ -599,6 +601,26 @@ class TabularAlgorithm(BaseAlgorithm):
         log_interval: int | None,
         interrupted: list[bool],
     ) -> None:
+        # Chunks where the env and every callback allow them (sb3_ertsq.common.chunks), else one step at a time.
+        run_chunk = None
+        if calls_until_due(callback) is not None:
+            run_chunk = bind_chunk(learn_step, actions, source.chunk_workspaces())
+        if run_chunk is None:
+            self._learn_step_by_step(total_timesteps, source, learn_step, cell, actions, callback, log_interval, interrupted)
+        else:
+            self._learn_in_chunks(total_timesteps, source, run_chunk, cell, actions, callback, log_interval, interrupted)
+
+    def _learn_step_by_step(
+        self,
+        total_timesteps: int,
+        source: TransitionSource,
+        learn_step: Callable[[], int],
+        cell: np.ndarray,
+        actions: np.ndarray,
+        callback: BaseCallback,
+        log_interval: int | None,
+        interrupted: list[bool],
+    ) -> None:
         # The hot loop: one env step, one compiled learning step, one callback call per VecEnv step.
         n_envs = source.n_envs
         step_transitions = source.step_transitions
@@ -619,6 +641,53 @@ class TabularAlgorithm(BaseAlgorithm):
                 self._on_episodes_end(source, n_done, log_interval)
             if refresh:
                 countdown -= 1
+                if not countdown:
+                    countdown = refresh
+                    self._refresh_schedules()
+            if not on_step() or interrupted[0]:
+                break
+
+    def _learn_in_chunks(
+        self,
+        total_timesteps: int,
+        source: TransitionSource,
+        run_chunk: Callable[[int], tuple[int, int, int]],
+        cell: np.ndarray,
+        actions: np.ndarray,
+        callback: BaseCallback,
+        log_interval: int | None,
+        interrupted: list[bool],
+    ) -> None:
+        # The step-by-step loop's work, done for the last step of each chunk: the steps before it ended no episode,
+        # returned no status, refreshed no schedule, and no callback's call on them mattered (sb3_ertsq.callbacks.periods).
+        n_envs = source.n_envs
+        on_step = callback.on_step
+        infos = source.infos
+        refresh = SCHEDULE_REFRESH_STEPS if self.scheduled else 0
+        countdown = refresh
+        size = FIRST_CHUNK_STEPS
+        while self.num_timesteps < total_timesteps:
+            limit = min(size, -(-(total_timesteps - self.num_timesteps) // n_envs))
+            due = calls_until_due(callback)
+            if due is None:
+                raise RuntimeError(f"{type(callback).__name__}: a callback's period may not change while learning")
+            limit = min(limit, due, countdown) if refresh else min(limit, due)
+            began = time.perf_counter()
+            taken, n_done, status = run_chunk(limit)
+            size = chunk_size(size, taken, limit, time.perf_counter() - began)
+            self.num_timesteps += n_envs * taken
+            if taken > 1:
+                skip_calls(callback, taken - 1, self.num_timesteps - n_envs)
+            source.refresh_infos(n_done)
+            if status:
+                self._step_status(status, source, cell, actions)
+            if source.infos is not infos:
+                infos = source.infos
+                callback.update_locals({"infos": infos})
+            if n_done:
+                self._on_episodes_end(source, n_done, log_interval)
+            if refresh:
+                countdown -= taken
                 if not countdown:
                     countdown = refresh
                     self._refresh_schedules()

@@ -12,6 +12,7 @@ from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
+from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
@@ -158,6 +159,9 @@ def dyna_q_step(a: Any) -> int:
         a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
     next_actions(a, h)
     return OK
+
+
+chunk_step(DynaQArraysType, dyna_q_step)
 
 
 # transition_model -> the model component

@@ -11,6 +11,7 @@ from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
+from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
@@ -128,6 +129,9 @@ def er_q_learning_step(a: Any) -> int:
         a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
     next_actions(a, h)
     return OK
+
+
+chunk_step(ERQLearningArraysType, er_q_learning_step)
 
 
 class ERQLearning(TabularAlgorithm):

@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_ertsq.callbacks.periods import NEVER
 from sb3_ertsq.experiment.registry import algorithm_class
 
 
@@ -39,6 +40,10 @@ class EpisodeRecorder(BaseCallback):
                 self.lengths.append(int(episode["l"]))
                 self.returns.append(float(episode["r"]))
         return self.max_episodes is None or len(self.lengths) < self.max_episodes
+
+    def calls_until_due(self) -> int:
+        """Only episode ends matter: ``learn()`` may run the steps between them in chunks (sb3_ertsq.callbacks.periods)."""
+        return NEVER
 
 
 @dataclass

@@ -9,6 +9,7 @@ from numba.experimental import structref
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.base_class import TabularAlgorithm
+from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import TABLE_FIELDS, define_step_struct, next_actions, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
@@ -45,6 +46,9 @@ def q_learning_step(a: Any) -> int:
     # Algorithm 2, step 2: the next action
     next_actions(a, h)
     return OK
+
+
+chunk_step(QLearningArraysType, q_learning_step)
 
 
 class QLearning(TabularAlgorithm):

@@ -247,6 +247,15 @@ class NativeVecEnv(VecEnv, TransitionSource):
         if self._needs_reset:
             raise RuntimeError("Tried to step environment that needs reset: call reset() first")
         n_done = vec_step(actions, self._ints, self._floats, self._flags)
+        self.refresh_infos(n_done)
+        return n_done
+
+    def chunk_workspaces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._needs_reset:
+            raise RuntimeError("Tried to step environment that needs reset: call reset() first")
+        return self._ints, self._floats, self._flags
+
+    def refresh_infos(self, n_done: int) -> None:
         if n_done:
             self.infos = self._episode_infos()
         else:
@@ -256,7 +265,6 @@ class NativeVecEnv(VecEnv, TransitionSource):
             if len(quiet) != self.n_envs or any(quiet):
                 quiet = self._quiet_infos = [{} for _ in self._copies]
             self.infos = quiet
-        return n_done
 
     def _episode_infos(self) -> list[dict[str, Any]]:
         """The step's infos as DummyVecEnv(Monitor(...)) gives them for ended copies, ``{}`` for the others."""

@@ -61,6 +61,16 @@ class TransitionSource(ABC):
     def step_transitions(self, actions: np.ndarray) -> int:
         """Step every copy with ``actions`` (int64, shape (n,)), fill the buffers, return how many episodes ended."""
 
+    def chunk_workspaces(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The workspaces of :func:`~sb3_ertsq.vec_env.native_kernels.vec_step` where this source's envs step in
+        compiled code, for chunked learning (:mod:`sb3_ertsq.common.chunks`); None (here): they step in Python."""
+        return None
+
+    def refresh_infos(self, n_done: int) -> None:
+        """After steps run in compiled code over :meth:`chunk_workspaces`: set ``infos`` to the last one's, on which
+        ``n_done`` episodes ended."""
+        raise NotImplementedError(f"{type(self).__name__} steps in Python only")
+
 
 class VecEnvTransitions(TransitionSource):
     """Adapts any VecEnv with discretized observations ``{"state", "cell"}`` to :class:`TransitionSource`."""

@@ -33,6 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from sb3_ertsq.callbacks.periods import NEVER
 from sb3_ertsq.core.interrupts import CountedInterrupts, interrupts_received
 from sb3_ertsq.experiment.registry import ALGORITHMS, ExperimentError
 from sb3_ertsq.experiment.sweep.journal import check_journal
@@ -112,6 +113,11 @@ class _Report(BaseCallback):
             return False
         return True
 
+    def calls_until_due(self) -> int:
+        # the first call at which num_timesteps reaches next_at (sb3_ertsq.callbacks.periods)
+        model = self.model
+        return max(1, math.ceil((self.next_at - model.num_timesteps) / model.n_envs))
+
 
 class _Lengths(BaseCallback):
     """The length of every episode the run ends (the paper's learning curve)."""
@@ -126,6 +132,9 @@ class _Lengths(BaseCallback):
             if episode is not None:
                 self.lengths.append(int(episode["l"]))
         return True
+
+    def calls_until_due(self) -> int:
+        return NEVER  # only episode ends matter (sb3_ertsq.callbacks.periods)
 
 
 # A greedy policy on an env without a time limit may never end an episode (CliffWalking-v1's, walking into a wall):
