@@ -1,14 +1,16 @@
-"""``learn()`` against the all-numba limit: how much of each algorithm's time is the per-step Python loop.
+"""``learn()`` against the all-numba limit: how much of each algorithm's time is Python's.
 
-``learn()`` steps the env, enters the algorithm's compiled step and calls the callbacks once per VecEnv step, in
-Python (``TabularAlgorithm._learn_loop``). The limit is one compiled loop over the same two kernels and the same
-arrays: :func:`~sb3_ertsq.vec_env.native_kernels.vec_step` (the native env, Monitor's episode statistics and the
-auto-reset) then the step kernel, with no callback, no info dicts, no schedule refresh in between. What it gains
-over ``learn()`` is what chunked learning (issue 27: many steps per compiled call) can at most win.
+Step by step, ``learn()`` steps the env, enters the algorithm's compiled step and calls the callbacks once per VecEnv
+step, in Python (``TabularAlgorithm._learn_step_by_step``, what a callback without a declared period gets); chunked,
+it runs the steps up to the next episode end (or callback due) in one compiled call (:mod:`sb3_ertsq.common.chunks`).
+The limit is one compiled loop over the same two kernels and the same arrays for the whole budget:
+:func:`~sb3_ertsq.vec_env.native_kernels.vec_step` (the native env, Monitor's episode statistics and the auto-reset)
+then the step kernel, with no callback, no info dicts, no episode bookkeeping in Python, no schedule refresh.
 
-For each algorithm at the paper's settings on MazeEnv-v0 and MountainCarEnv-v0: two models from one seed, each
-warmed up by ``learn(--warmup)`` (compiling everything), then timed over ``--steps`` more steps, ``learn()`` on one and
-the compiled loop on the other, ``--repeats`` times, interleaved; the report gives medians.
+For each algorithm at the paper's settings on MazeEnv-v0 and MountainCarEnv-v0: three models from one seed, each
+warmed up by ``learn(--warmup)`` (compiling everything), then timed over ``--steps`` more steps: ``learn()`` step by
+step (a callback without a declared period), ``learn()`` chunked (no callback), and the compiled loop, ``--repeats``
+times, interleaved; the report gives medians.
 
     python benchmarks/bench_learn_loop.py            # writes its section of docs/benchmarks.md (~3 min on 2 cores)
     python benchmarks/bench_learn_loop.py --quick    # brief, prints only
@@ -24,6 +26,7 @@ from typing import Any
 
 import numba as nb
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_ertsq.experiment import ALGORITHMS, paper_hyperparams
 from sb3_ertsq.experiment.provenance import git_commit, machine
@@ -34,6 +37,13 @@ from sb3_ertsq.vec_env.native_kernels import vec_step
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
 ENVS = ("MazeEnv-v0", "MountainCarEnv-v0")
+
+
+class EveryStep(BaseCallback):
+    """A callback without a declared period: ``learn()`` calls it on every step (sb3_ertsq.callbacks.periods)."""
+
+    def _on_step(self) -> bool:
+        return True
 
 
 @nb.njit(error_model="numpy")
@@ -49,11 +59,14 @@ def compiled_loop(kernel: Any, struct: Any, actions: Any, ints: Any, floats: Any
 
 
 class Case:
-    """One algorithm on one env: a model timed through ``learn()`` and a twin timed through :func:`compiled_loop`."""
+    """One algorithm on one env: models timed through ``learn()`` step by step and chunked, and a twin timed through
+    :func:`compiled_loop`."""
 
     def __init__(self, algo: str, env_id: str, warmup: int) -> None:
         self.algo, self.env_id = algo, env_id
         settings = paper_hyperparams(algo, env_id)
+        self.stepper: Any = ALGORITHMS[algo](env_id, seed=0, **settings)
+        self.stepper.learn(warmup, callback=EveryStep())
         self.learner: Any = ALGORITHMS[algo](env_id, seed=0, **settings)
         self.learner.learn(warmup)
         twin: Any = ALGORITHMS[algo](env_id, seed=0, **settings)
@@ -72,9 +85,10 @@ class Case:
     def loop(self, n: int) -> tuple[int, int]:
         return compiled_loop(self.kernel, self.struct, self.actions, *self.arrays, n)
 
-    def time_learn(self, n: int) -> float:
+    def time_learn(self, n: int, step_by_step: bool = False) -> float:
+        model = self.stepper if step_by_step else self.learner
         start = time.perf_counter()
-        self.learner.learn(n, reset_num_timesteps=False, log_interval=None)
+        model.learn(n, reset_num_timesteps=False, log_interval=None, callback=EveryStep() if step_by_step else None)
         return n / (time.perf_counter() - start)
 
     def time_loop(self, n: int) -> float:
@@ -86,34 +100,41 @@ class Case:
         return n / seconds
 
     def close(self) -> None:
+        self.stepper.close()
         self.learner.close()
         self.twin.close()
 
 
 def measure(algos: list[str], envs: list[str], steps: int, warmup: int, repeats: int) -> list[dict[str, Any]]:
     cases = [Case(algo, env_id, warmup) for env_id in envs for algo in algos]
+    steps_: dict[int, list[float]] = {k: [] for k in range(len(cases))}
     learn: dict[int, list[float]] = {k: [] for k in range(len(cases))}
     loop: dict[int, list[float]] = {k: [] for k in range(len(cases))}
     for _ in range(repeats):
         for k, case in enumerate(cases):
+            steps_[k].append(case.time_learn(steps, step_by_step=True))
             learn[k].append(case.time_learn(steps))
             loop[k].append(case.time_loop(steps))
     rows = []
     for k, case in enumerate(cases):
-        a, b = statistics.median(learn[k]), statistics.median(loop[k])
-        rows.append({"algo": case.algo, "env": case.env_id, "learn": a, "loop": b, "gap": b / a})
+        s, a, b = (statistics.median(v[k]) for v in (steps_, learn, loop))
+        rows.append({"algo": case.algo, "env": case.env_id, "steps": s, "learn": a, "loop": b})
         case.close()
     return rows
 
 
 def table(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| algorithm | env | `learn()` steps/s | all-numba loop steps/s | the loop / `learn()` |",
-        "|---|---|---|---|---|",
+        "| algorithm | env | `learn()` step by step, steps/s | `learn()` chunked | chunked / step by step "
+        "| all-numba loop | the loop / chunked |",
+        "|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         name = ALGORITHMS[row["algo"]].__name__
-        lines.append(f"| `{name}` | {row['env']} | {row['learn']:,.0f} | {row['loop']:,.0f} | {row['gap']:.1f}x |")
+        lines.append(
+            f"| `{name}` | {row['env']} | {row['steps']:,.0f} | {row['learn']:,.0f} | {row['learn'] / row['steps']:.1f}x "
+            f"| {row['loop']:,.0f} | {row['loop'] / row['learn']:.2f}x |"
+        )
     return "\n".join(lines)
 
 
@@ -141,11 +162,12 @@ def main() -> None:
         f"Written by `python benchmarks/bench_learn_loop.py`, commit {git_commit()}, "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {info['cpu']} ({info['usable_cores']} usable cores), "
         f"{(time.perf_counter() - start) / 60:.1f} min. Each algorithm at the paper's settings (inline planning), one "
-        f"env copy: `learn()` of {args.steps:,} steps (no callback, no logging) against one compiled loop over the same "
-        "env step (`vec_step`: the native env with Monitor's statistics and the auto-reset) and the same step kernel "
-        f"on a twin model, after {args.warmup:,} warm-up steps each; medians of {args.repeats} interleaved timings. "
-        "The last column is what chunked learning (many steps per compiled call) can at most gain; the loop skips "
-        "only Python's per-step work (the callback call, the info dicts, the schedule countdown), not any learning."
+        f"env copy, {args.steps:,} steps after {args.warmup:,} warm-up steps on each of three twin models: `learn()` "
+        "step by step (a callback without a declared period, called on every step: the loop before chunked learning), "
+        "`learn()` chunked (no callback, no logging: the steps up to each episode end in one compiled call), and one "
+        "compiled loop over the same env step (`vec_step`: the native env with Monitor's statistics and the auto-reset) "
+        f"and the same step kernel for the whole budget; medians of {args.repeats} interleaved timings. The last column "
+        "is what is left to Python in chunked learning (the episode ends' bookkeeping, the chunk calls), not learning."
     )
     update_section(args.output, "learn-loop", header + "\n\n" + body, "Benchmarks")
 

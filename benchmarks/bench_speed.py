@@ -4,7 +4,9 @@ Everything is measured in one run, side by side: each case is timed ``--repeats`
 round-robin (the order rotated each round), and the report gives medians, min-max, and ratios of medians. Cases:
 
 - ``learn()`` of every tabular algorithm on ``MountainCarEnv-v0`` and ``MazeEnv-v0`` (the env id: the native
-  VecEnv), the paper's settings from ``sb3_ertsq/hyperparams/*.yml``, with a real SB3 callback list on every step;
+  VecEnv), the paper's settings from ``sb3_ertsq/hyperparams/*.yml``, with a real SB3 callback list: chunked (a
+  callback with a declared period, sb3_ertsq.callbacks.periods: many steps per compiled call) and step by step (a
+  callback called on every step, as before chunked learning), side by side;
   ``QLearning`` also through a ``gym.make`` env (the ``DummyVecEnv`` path); ``ERQLearning`` and ``DynaQ`` at
   N = 5 and N = 15; ``TreeDynaQ``, ``ERTSQ`` and ``PrioritizedERTSQ`` from a fresh model (their speed depends on the
   tree's size);
@@ -48,6 +50,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 
 import sb3_ertsq
+from sb3_ertsq.callbacks.periods import NEVER
 from sb3_ertsq.experiment import paper_hyperparams
 from sb3_ertsq.experiment.baselines import RL_ZOO3_DQN
 from sb3_ertsq.experiment.provenance import cpu_name, git_commit
@@ -85,9 +88,22 @@ class StepCounter(BaseCallback):
         return True
 
 
-def callbacks(workdir: Path) -> tuple[CallbackList, StepCounter]:
-    """The callback list every timed ``learn()`` runs with: SB3's CheckpointCallback (never due) and a counter."""
-    counter = StepCounter()
+class DeclaredCounter(StepCounter):
+    """:class:`StepCounter` with a declared period (sb3_ertsq.callbacks.periods): only episode ends matter, so
+    ``learn()`` runs in chunks; its ``n_calls`` still counts every step (the benchmark checks it)."""
+
+    def calls_until_due(self) -> int:
+        return NEVER
+
+    def _on_step(self) -> bool:
+        self.count = self.n_calls
+        return True
+
+
+def callbacks(workdir: Path, chunked: bool = False) -> tuple[CallbackList, StepCounter]:
+    """The callback list every timed ``learn()`` runs with: SB3's CheckpointCallback (never due) and a counter, one
+    called on every step, or one with a declared period (``chunked``: the steps between episode ends in chunks)."""
+    counter = DeclaredCounter() if chunked else StepCounter()
     return CallbackList([CheckpointCallback(save_freq=10**9, save_path=str(workdir)), counter]), counter
 
 
@@ -169,10 +185,13 @@ def learn_case(
     key: str,
     label: str,
     native: bool = True,
+    chunked: bool = False,
     note: str = "",
     **overrides: Any,
 ) -> Case:
-    """``<Algo>.learn(steps)`` from a fresh model (seed 0), with the callback list on every step."""
+    """``<Algo>.learn(steps)`` from a fresh model (seed 0), with the callback list on every step, or ``chunked``: with
+    a declared period (sb3_ertsq.callbacks.periods), so that ``learn()`` runs the steps between episode ends in
+    compiled chunks."""
     cls = getattr(sb3_ertsq, algo)
     params = paper_hyperparams(algo.lower(), env_id, overrides)
 
@@ -182,15 +201,17 @@ def learn_case(
     def prepare() -> None:
         # A throwaway model: compiles (or loads) every kernel the timed runs use.
         model = build()
-        model.learn(WARMUP_STEPS, callback=callbacks(workdir)[0])
+        model.learn(WARMUP_STEPS, callback=callbacks(workdir, chunked)[0])
         model.env.close()
 
     def run(n_steps: int) -> tuple[Timing, dict[str, float]]:
         model = build()
-        callback, counter = callbacks(workdir)
+        callback, counter = callbacks(workdir, chunked)
         watch = Stopwatch()
         model.learn(n_steps, callback=callback)
         elapsed = watch.elapsed()
+        if chunked:
+            counter.count = counter.n_calls
         if counter.count != n_steps or model.num_timesteps != n_steps:
             raise RuntimeError(f"{label} on {env_id}: {counter.count} callback calls for {n_steps} steps")
         extra: dict[str, float] = {}
@@ -359,9 +380,15 @@ def make_cases(scale: float, workdir: Path) -> list[Case]:
         return max(minimum, int(base * scale))
 
     cases: list[Case] = []
+
+    def both(algo: str, env_id: str, steps: int, key: str, label: str, **kwargs: Any) -> None:
+        # chunked learning (the default where callbacks allow it), then the step-by-step loop of before it
+        cases.append(learn_case(algo, env_id, steps, workdir, key=key, label=label, chunked=True, **kwargs))
+        label_steps = f"{label}, step by step"
+        cases.append(learn_case(algo, env_id, steps, workdir, key=f"{key}-steps", label=label_steps, **kwargs))
+
     for env_id in ENVS:
-        label = "`QLearning.learn()`, native VecEnv"
-        cases.append(learn_case("QLearning", env_id, n(300_000), workdir, key="QLearning", label=label))
+        both("QLearning", env_id, n(1_000_000), "QLearning", "`QLearning.learn()`, native VecEnv")
     for env_id in ENVS:
         label = "`QLearning.learn()`, `gym.make` env (DummyVecEnv)"
         cases.append(learn_case("QLearning", env_id, n(50_000), workdir, key="QLearning-dummy", label=label, native=False))
@@ -369,14 +396,12 @@ def make_cases(scale: float, workdir: Path) -> list[Case]:
         for planning_steps in (5, 15):
             for env_id in ENVS:
                 key, label = f"{algo}-N{planning_steps}", f"`{algo}.learn()` N={planning_steps}"
-                cases.append(
-                    learn_case(algo, env_id, n(200_000), workdir, key=key, label=label, planning_steps=planning_steps)
-                )
+                both(algo, env_id, n(300_000), key, label, planning_steps=planning_steps)
     for algo in ("TreeDynaQ", "ERTSQ", "PrioritizedERTSQ"):
         for env_id in ENVS:
             t = paper_hyperparams(algo.lower(), env_id)["planning_steps"]
             note = "fresh model, YAML settings; leaves at the end"
-            cases.append(learn_case(algo, env_id, n(200_000), workdir, key=algo, label=f"`{algo}.learn()` T={t}", note=note))
+            both(algo, env_id, n(200_000), algo, f"`{algo}.learn()` T={t}", note=note)
     for env_id in ENVS:
         cases.append(step_transitions_case(env_id, n(1_000_000)))
     for env_id in ENVS:
@@ -399,7 +424,10 @@ class Target:
 
 
 TARGETS = (
-    Target("QLearning", MOUNTAIN_CAR, 300_000),
+    # issue 27's goal for chunked learning: 4M steps/s
+    Target("QLearning", MOUNTAIN_CAR, 4_000_000),
+    Target("QLearning", MAZE, 4_000_000),
+    Target("QLearning-steps", MOUNTAIN_CAR, 300_000),
     Target("ERQLearning-N5", MOUNTAIN_CAR, 200_000),
     Target("DynaQ-N5", MOUNTAIN_CAR, 200_000),
     Target("ERTSQ", MAZE, 150_000),
@@ -409,7 +437,13 @@ TARGETS = (
 
 # (what, numerator (key, env), denominator (key, env))
 RATIOS: tuple[tuple[str, tuple[str, str], tuple[str, str]], ...] = (
+    *(
+        (f"{key}: chunked / step by step", (key, env_id), (f"{key}-steps", env_id))
+        for key in ("QLearning", "ERQLearning-N5", "DynaQ-N5", "TreeDynaQ", "ERTSQ", "PrioritizedERTSQ")
+        for env_id in ENVS
+    ),
     ("QLearning / DQN", ("QLearning", MOUNTAIN_CAR), ("DQN", MOUNTAIN_CAR)),
+    ("QLearning step by step / DQN", ("QLearning-steps", MOUNTAIN_CAR), ("DQN", MOUNTAIN_CAR)),
     ("QLearning / plain Python/numpy Q-learning", ("QLearning", MOUNTAIN_CAR), ("python", MOUNTAIN_CAR)),
     ("QLearning, native VecEnv / DummyVecEnv", ("QLearning", MOUNTAIN_CAR), ("QLearning-dummy", MOUNTAIN_CAR)),
     ("QLearning, native VecEnv / DummyVecEnv", ("QLearning", MAZE), ("QLearning-dummy", MAZE)),
@@ -614,8 +648,11 @@ def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, 
         "that a slow spell of the machine hits every case alike; the table gives the median and the range. Each "
         "`learn()` repetition builds a fresh model (seed 0, settings from `sb3_ertsq/hyperparams/<algo>.yml`; the tree "
         "methods' speed depends on the tree's size, so they always start from an empty tree) and times only the "
-        "`learn(n)` call, with `CallbackList([CheckpointCallback(save_freq=10**9), a counting BaseCallback])` on every "
-        "step (the benchmark checks it was called n times). An env id selects the native VecEnv; a `gym.make` env "
+        "`learn(n)` call, with `CallbackList([CheckpointCallback(save_freq=10**9), a counting BaseCallback])`: a plain "
+        "counter, called on every step (rows marked *step by step*: the loop before chunked learning, still what a "
+        "callback without a declared period gets), or one that declares a period (only episode ends matter), so that "
+        "`learn()` runs the steps between episode ends in compiled chunks (the other rows; the benchmark checks that "
+        "the counter's `n_calls` is n). An env id selects the native VecEnv; a `gym.make` env "
         "goes through SB3's `DummyVecEnv` with `Monitor`. Env stepping feeds precomputed random valid actions; "
         "`gym.make` stepping resets at episode ends. DQN (`torch.set_num_threads(1)`) is timed after its "
         "`learning_starts` random steps, over steps that each cost a share of `gradient_steps=8` updates every "

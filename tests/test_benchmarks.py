@@ -40,7 +40,7 @@ def test_quick_run_writes_every_case(tmp_path: Path) -> None:
     for heading in ("### Machine", "### Ratios", "### Targets", "### How measured", "Quick smoke run"):
         assert heading in text
     assert "QLearning / DQN" in text
-    assert text.count("**PASS**") + text.count("**MISS**") == 6  # one verdict per target of bench_speed.TARGETS
+    assert text.count("**PASS**") + text.count("**MISS**") == 8  # one verdict per target of bench_speed.TARGETS
 
 
 def test_quick_does_not_overwrite_the_report(tmp_path: Path) -> None:
@@ -142,17 +142,20 @@ def test_representations_quick_run_times_every_algorithm_and_representation(tmp_
 
 @pytest.mark.parametrize("algo", ["qlearning", "ertsq"])
 def test_the_all_numba_loop_learns_exactly_what_learn_does(algo: str) -> None:
-    """The limit `bench_learn_loop.py` times is the same learning: its compiled loop over the env step and the step
-    kernel leaves the twin's Q-table bit for bit where `learn()` leaves the learner's."""
+    """The three things `bench_learn_loop.py` times are the same learning: its compiled loop over the env step and the
+    step kernel leaves the twin's Q-table bit for bit where `learn()` leaves it, chunked and step by step."""
     bench = load_script(ROOT / "benchmarks" / "bench_learn_loop.py")
     case = bench.Case(algo, "MountainCarEnv-v0", 500)
     try:
-        # the twin's loop took one step at set-up (compiling it): the learner takes it too
+        # the twin's loop took one step at set-up (compiling it): the learners take it too
         case.learner.learn(1, reset_num_timesteps=False, log_interval=None)
+        case.stepper.learn(1, reset_num_timesteps=False, log_interval=None, callback=bench.EveryStep())
         case.time_learn(3_000)
+        case.time_learn(3_000, step_by_step=True)
         case.time_loop(3_000)
         assert not np.array_equal(case.learner.q_table, np.zeros_like(case.learner.q_table))
         assert np.array_equal(case.learner.q_table, case.twin.q_table)
+        assert np.array_equal(case.stepper.q_table, case.twin.q_table)
     finally:
         case.close()
 

@@ -119,7 +119,7 @@ def q_update_cells(
     return delta
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def greedy_action(representation: Any, q: np.ndarray, s: int, point: np.ndarray, rng: np.ndarray) -> int:
     """argmax_a Q(s, a), ties broken uniformly at random (an all-zero table must not favour action 0)."""
     best = q_value(representation, q, s, point, 0)
@@ -139,7 +139,7 @@ def greedy_action(representation: Any, q: np.ndarray, s: int, point: np.ndarray,
     return choice
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def epsilon_greedy(
     representation: Any,
     q: np.ndarray,
@@ -257,7 +257,7 @@ def real_updates_tracking(a: Any, h: Any, accumulate: bool) -> None:
         a.stats[STAT_REAL_UPDATES] += 1.0
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def advance(a: Any) -> None:
     """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
     # element by element: an array-to-slice copy (``a.state[:] = ...``) makes numba compile its shape-mismatch
@@ -268,7 +268,7 @@ def advance(a: Any) -> None:
             a.state[k, d] = a.reset_state[k, d]
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def next_actions(a: Any, h: Any) -> None:
     """The end of every step: i_t <- the observation to act from next, then ε-greedy actions for it (Algorithm 2,
     step 2)."""
