@@ -334,3 +334,26 @@ def test_periods_of_the_sb3_callbacks(tmp_path: Path) -> None:
     assert calls_until_due(every) == 50
     assert calls_until_due(CallbackList([checkpoint, every])) == 7
     assert calls_until_due(CallbackList([checkpoint, EveryStep()])) is None
+
+
+class Quiet(Periodic):
+    """A declared period that needs no episode end: chunks run on through them."""
+
+    def needs_episode_ends(self) -> bool:
+        return False
+
+
+@pytest.mark.parametrize("log_interval", [None, 1, 7])
+def test_episodes_that_end_inside_a_chunk_reach_monitors_statistics(log_interval: int | None) -> None:
+    """Where no callback needs episode ends, a chunk runs through them: the episode count, ep_info_buffer and the
+    learned arrays (the mean TD error restarted at each log dump among them) are still step by step's, and the
+    callback's real calls are far fewer than the episodes."""
+    quiet = Quiet(5_000)
+    chunked = model_of("QLearning", "MazeEnv-v0")
+    chunked.learn(400_000, callback=quiet, log_interval=log_interval)
+    stepped = model_of("QLearning", "MazeEnv-v0")
+    stepped.learn(400_000, callback=EveryStep(), log_interval=log_interval)
+    assert_same(outcome(chunked), outcome(stepped))
+    assert quiet.n_calls == 400_000 and set(range(5_000, 400_001, 5_000)) <= set(quiet.seen)
+    if log_interval != 1:
+        assert chunked._episode_num > 100 and len(quiet.seen) < chunked._episode_num / 2

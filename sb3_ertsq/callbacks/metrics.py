@@ -25,7 +25,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HParam
 
-from sb3_ertsq.callbacks.periods import NEVER, calls_until_multiple, earliest, skip_calls
+from sb3_ertsq.callbacks.periods import NEVER, calls_until_multiple, earliest, needs_episode_ends, skip_calls
 from sb3_ertsq.core.validation import check_int
 
 if TYPE_CHECKING:
@@ -69,6 +69,9 @@ class PeriodicCallback(BaseCallback):
     def skip_calls(self, n: int, num_timesteps: int) -> None:
         # as on_step: the calls in between only count
         self.n_calls += n
+
+    def needs_episode_ends(self) -> bool:
+        return False
 
 
 class LearnerStatsCallback(PeriodicCallback):
@@ -205,6 +208,9 @@ class HParamCallback(BaseCallback):
     def skip_calls(self, n: int, num_timesteps: int) -> None:
         pass  # on_step does not count either
 
+    def needs_episode_ends(self) -> bool:
+        return False
+
     def _on_step(self) -> bool:
         return True
 
@@ -255,3 +261,6 @@ class LoggingCallbackList(CallbackList):
         if self._gate == 1:
             for callback in self._stepped:
                 skip_calls(callback, n, num_timesteps)
+
+    def needs_episode_ends(self) -> bool:
+        return any(needs_episode_ends(callback) for callback in self._stepped)

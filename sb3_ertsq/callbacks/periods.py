@@ -5,15 +5,19 @@ SB3 calls ``callback.on_step()`` after every ``env.step()``. Most callbacks act 
 callback's period is known, ``learn()`` on a native env runs the steps up to the next call that matters in one
 compiled call (:mod:`sb3_ertsq.common.chunks`), advances the callback's counters over the calls it skipped as those
 calls would have, and calls ``on_step()`` itself on the step that matters: the callback sees what it sees stepped on
-every call. A step on which an episode ends, or the last step of ``learn()``, is always a real call.
+every call. The last step of ``learn()`` is always a real call, and so is every step on which an episode ends, unless
+no callback :func:`needs_episode_ends`.
 
-A callback declares its period with two methods (every callback of this package has them):
+A callback declares its period with these methods (every callback of this package has them):
 
 - ``calls_until_due() -> int | None``: how many calls, the next one counted as 1, until the first call that may do
   anything but count, given that no episode ends before it; :data:`NEVER` if only episode ends matter; None if any
   call may matter (then ``learn()`` calls it on every step, as SB3 does);
 - ``skip_calls(n, num_timesteps)`` (optional): count ``n`` calls that do nothing, the last at ``num_timesteps``;
-  without it, ``n_calls += n`` and ``num_timesteps`` is set, as ``BaseCallback.on_step`` does.
+  without it, ``n_calls += n`` and ``num_timesteps`` is set, as ``BaseCallback.on_step`` does;
+- ``needs_episode_ends() -> bool`` (optional, True without it): whether the calls on which an episode ends matter.
+  Where no callback's do (and no log dump is due), the chunk runs on through episode ends, and ``learn()`` adds
+  their returns and lengths to Monitor's statistics (``ep_info_buffer``, the episode count) afterwards.
 
 SB3's own callbacks are known here by their classes (:data:`SB3_PERIODS`): ``CheckpointCallback``, ``EvalCallback``,
 ``EveryNTimesteps``, ``StopTrainingOnMaxEpisodes``, ``ProgressBarCallback``, ``CallbackList``, and ``ConvertCallback``
@@ -23,6 +27,7 @@ a function passed as a callback included, is called on every step.
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from collections.abc import Callable, Iterable
@@ -67,6 +72,16 @@ def skip_calls(callback: BaseCallback, n: int, num_timesteps: int) -> None:
         return
     rule = _sb3_rule(callback)
     (count_calls if rule is None else rule[1])(callback, n, num_timesteps)
+
+
+def needs_episode_ends(callback: BaseCallback) -> bool:
+    """Whether ``callback`` (given a period: :func:`calls_until_due` is not None) needs a real call on every step on
+    which an episode ends."""
+    declared = getattr(callback, "needs_episode_ends", None)
+    if callable(declared):
+        return bool(declared())
+    rule = _sb3_rule(callback)
+    return True if rule is None else rule[2](callback)
 
 
 def count_calls(callback: BaseCallback, n: int, num_timesteps: int) -> None:
@@ -122,21 +137,35 @@ def _skip_progress_bar(callback: Any, n: int, num_timesteps: int) -> None:
     callback.pbar.update(n * callback.training_env.num_envs)
 
 
-# class -> (calls_until_due, skip_calls); StopTrainingOnMaxEpisodes counts the dones of episode ends only
-SB3_PERIODS: dict[type, tuple[Callable[[Any], int | None], Callable[[Any, int, int], None]]] = {
-    CheckpointCallback: (_every_n_calls("save_freq"), count_calls),
-    EvalCallback: (_every_n_calls("eval_freq"), count_calls),
-    EveryNTimesteps: (_every_n_timesteps, count_calls),
-    StopTrainingOnMaxEpisodes: (lambda callback: NEVER, count_calls),
-    ProgressBarCallback: (lambda callback: NEVER, _skip_progress_bar),
-    CallbackList: (lambda callback: earliest(callback.callbacks), _skip_children),
-    ConvertCallback: (_convert, count_calls),
+def _never(callback: Any) -> bool:
+    return False
+
+
+def _any_child(callback: Any) -> bool:
+    return any(needs_episode_ends(child) for child in callback.callbacks)
+
+
+Rule = tuple[Callable[[Any], int | None], Callable[[Any, int, int], None], Callable[[Any], bool]]
+
+# class -> (calls_until_due, skip_calls, needs_episode_ends); StopTrainingOnMaxEpisodes counts episode ends' dones
+SB3_PERIODS: dict[type, Rule] = {
+    CheckpointCallback: (_every_n_calls("save_freq"), count_calls, _never),
+    EvalCallback: (_every_n_calls("eval_freq"), count_calls, _never),
+    EveryNTimesteps: (_every_n_timesteps, count_calls, _never),
+    StopTrainingOnMaxEpisodes: (lambda callback: NEVER, count_calls, lambda callback: True),
+    ProgressBarCallback: (lambda callback: NEVER, _skip_progress_bar, _never),
+    CallbackList: (lambda callback: earliest(callback.callbacks), _skip_children, _any_child),
+    ConvertCallback: (_convert, count_calls, _never),
 }
 
 
-def _sb3_rule(callback: BaseCallback) -> tuple[Callable[[Any], int | None], Callable[[Any, int, int], None]] | None:
+def _sb3_rule(callback: BaseCallback) -> Rule | None:
     """The rule of the SB3 class ``callback`` is, or a subclass of that keeps its ``on_step`` and ``_on_step``."""
-    kind: type[BaseCallback] = type(callback)
+    return _rule_of_class(type(callback))
+
+
+@functools.cache
+def _rule_of_class(kind: type) -> Rule | None:
     for base in kind.__mro__:
         rule = SB3_PERIODS.get(base)
         if rule is not None:

@@ -174,6 +174,9 @@ class PeriodicProgressBarCallback(ProgressBarCallback):
     def skip_calls(self, n: int, num_timesteps: int) -> None:
         self.n_calls += n
 
+    def needs_episode_ends(self) -> bool:
+        return False
+
     def _on_step(self) -> bool:
         now = self.model.num_timesteps
         self.pbar.update(now - self._shown)

@@ -26,10 +26,10 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import safe_mean
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
-from sb3_ertsq.callbacks.defaults import attach_default_callbacks
-from sb3_ertsq.callbacks.periods import calls_until_due, skip_calls
+from sb3_ertsq.callbacks.defaults import attach_default_callbacks, logger_writes
+from sb3_ertsq.callbacks.periods import calls_until_due, needs_episode_ends, skip_calls
 from sb3_ertsq.common import save_util
-from sb3_ertsq.common.chunks import FIRST_CHUNK_STEPS, bind_chunk, chunk_size
+from sb3_ertsq.common.chunks import FIRST_CHUNK_STEPS, MAX_CHUNK_EPISODES, BoundChunks, bind_chunk, chunk_size
 from sb3_ertsq.common.kernels import (
     N_STATS,
     STAT_PLANNING_TD,
@@ -602,13 +602,11 @@ class TabularAlgorithm(BaseAlgorithm):
         interrupted: list[bool],
     ) -> None:
         # Chunks where the env and every callback allow them (sb3_ertsq.common.chunks), else one step at a time.
-        run_chunk = None
-        if calls_until_due(callback) is not None:
-            run_chunk = bind_chunk(learn_step, actions, source.chunk_workspaces())
-        if run_chunk is None:
+        chunks = bind_chunk(learn_step, actions, source.chunk_workspaces()) if calls_until_due(callback) is not None else None
+        if chunks is None:
             self._learn_step_by_step(total_timesteps, source, learn_step, cell, actions, callback, log_interval, interrupted)
         else:
-            self._learn_in_chunks(total_timesteps, source, run_chunk, cell, actions, callback, log_interval, interrupted)
+            self._learn_in_chunks(total_timesteps, source, chunks, cell, actions, callback, log_interval, interrupted)
 
     def _learn_step_by_step(
         self,
@@ -651,16 +649,19 @@ class TabularAlgorithm(BaseAlgorithm):
         self,
         total_timesteps: int,
         source: TransitionSource,
-        run_chunk: Callable[[int], tuple[int, int, int]],
+        chunks: BoundChunks,
         cell: np.ndarray,
         actions: np.ndarray,
         callback: BaseCallback,
         log_interval: int | None,
         interrupted: list[bool],
     ) -> None:
-        # The step-by-step loop's work, done for the last step of each chunk: the steps before it ended no episode,
-        # returned no status, refreshed no schedule, and no callback's call on them mattered (sb3_ertsq.callbacks.periods).
+        # The step-by-step loop's work, done for the last step of each chunk: the steps before it returned no status,
+        # refreshed no schedule, and no callback's call on them mattered (sb3_ertsq.callbacks.periods); the episodes
+        # they ended, no callback and no log dump needed: their statistics are added below.
         n_envs = source.n_envs
+        run_chunk, ended = chunks
+        each_end = needs_episode_ends(callback)
         on_step = callback.on_step
         infos = source.infos
         refresh = SCHEDULE_REFRESH_STEPS if self.scheduled else 0
@@ -672,12 +673,18 @@ class TabularAlgorithm(BaseAlgorithm):
             if due is None:
                 raise RuntimeError(f"{type(callback).__name__}: a callback's period may not change while learning")
             limit = min(limit, due, countdown) if refresh else min(limit, due)
+            max_ended = 1 if each_end else MAX_CHUNK_EPISODES
+            if log_interval is not None:
+                # the episode end of the next log dump (which, writing nowhere, still restarts the mean TD error)
+                max_ended = min(max_ended, log_interval - self._episode_num % log_interval)
             began = time.perf_counter()
-            taken, n_done, status = run_chunk(limit)
+            taken, n_done, status, n_ended = run_chunk(limit, max_ended)
             size = chunk_size(size, taken, limit, time.perf_counter() - began)
             self.num_timesteps += n_envs * taken
             if taken > 1:
                 skip_calls(callback, taken - 1, self.num_timesteps - n_envs)
+            if n_ended > n_done:
+                self._episodes_ended(source.ended_episodes(ended[: n_ended - n_done]))
             source.refresh_infos(n_done)
             if status:
                 self._step_status(status, source, cell, actions)
@@ -706,6 +713,13 @@ class TabularAlgorithm(BaseAlgorithm):
         what = step_fault_message(fault, source, taken, next_best, self.beta, self.gamma, self.num_timesteps)
         raise NonFiniteValueError(f"{describe_env(self.env)}, {what}")
 
+    def _episodes_ended(self, statistics: list[dict[str, Any]]) -> None:
+        """Episodes that ended inside a chunk, before its last step (no callback and no log dump needed them): into
+        Monitor's statistics as ``_on_episodes_end`` would have put them, in order."""
+        assert self.ep_info_buffer is not None
+        self.ep_info_buffer.extend(statistics)
+        self._episode_num += len(statistics)
+
     def _on_episodes_end(self, source: TransitionSource, n_done: int, log_interval: int | None) -> None:
         self._update_info_buffer(source.infos, source.dones)
         before = self._episode_num
@@ -717,6 +731,11 @@ class TabularAlgorithm(BaseAlgorithm):
     def dump_logs(self) -> None:
         """Write the episode statistics, speed and mean real TD error to the logger."""
         assert self.ep_info_buffer is not None
+        stats = self._array("stats")
+        if not logger_writes(self):
+            # nothing would be written (no output format): only the mean TD error starts afresh, as after a dump
+            stats[STAT_REAL_TD] = stats[STAT_REAL_UPDATES] = 0.0
+            return
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
@@ -726,7 +745,6 @@ class TabularAlgorithm(BaseAlgorithm):
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        stats = self._array("stats")
         if stats[STAT_REAL_UPDATES] > 0:
             self.logger.record("train/td_error", stats[STAT_REAL_TD] / stats[STAT_REAL_UPDATES])
             stats[STAT_REAL_TD] = stats[STAT_REAL_UPDATES] = 0.0

@@ -3,9 +3,10 @@
 ``learn()`` returns to Python after every env step to call the callbacks (SB3's protocol: ``callback.on_step()``
 once per ``env.step()``). When no callback needs a given step (``sb3_ertsq.callbacks.periods``) and the env is a
 :class:`~sb3_ertsq.vec_env.native.NativeVecEnv`, :func:`learn_chunk` runs up to ``n_steps`` of (env step, learning
-step) at once and returns at the first step that Python must see: an episode end (Monitor's infos, the episode
-counter, the logs), a non-zero status of the step (a fault, or a planner process's statuses), or the last of the
-``n_steps``. What is learnt is the same, bit for bit, as stepping one call at a time: the same two kernels run in the
+step) at once and returns at the first step that Python must see: an episode end that a callback or the log's dump
+needs (the others' returns and lengths are kept for Monitor's statistics), a non-zero status of the step (a fault,
+or a planner process's statuses), or the last of the ``n_steps``. What is learnt is the same, bit for bit, as
+stepping one call at a time: the same two kernels run in the
 same order on the same arrays (docs/architecture.md, "Chunked learning").
 
 The algorithm's step is reached through one stub, :func:`algorithm_step`, that each algorithm's module overloads for
@@ -18,18 +19,20 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
 from numba.core.extending import overload
 
-from sb3_ertsq.vec_env.native_kernels import vec_step
+from sb3_ertsq.vec_env.native_kernels import vec_step, workspace_views
 
 # A chunk's target duration; the first chunk's step limit and the largest
 CHUNK_SECONDS = 0.02
 FIRST_CHUNK_STEPS = 256
 MAX_CHUNK_STEPS = 1 << 20
+# The episodes one chunk may end before it returns, where nothing in Python needs to see each end
+MAX_CHUNK_EPISODES = 1024
 
 # The step StructRef types (their numba type classes) that algorithm_step is overloaded for.
 CHUNKED_STEP_TYPES: set[type] = set()
@@ -58,32 +61,58 @@ def chunk_step(typeclass: type, kernel: Any) -> None:
 
 @nb.njit(cache=True, error_model="numpy")
 def learn_chunk(
-    a: Any, actions: np.ndarray, ints: np.ndarray, floats: np.ndarray, flags: np.ndarray, n_steps: int
-) -> tuple[int, int, int]:
-    """Up to ``n_steps`` of (env step, algorithm step); returns (steps taken, episodes ended on the last, its status).
+    a: Any,
+    actions: np.ndarray,
+    ints: np.ndarray,
+    floats: np.ndarray,
+    flags: np.ndarray,
+    ended: np.ndarray,
+    n_steps: int,
+    max_ended: int,
+) -> tuple[int, int, int, int]:
+    """Up to ``n_steps`` of (env step, algorithm step); returns (steps taken, episodes ended on the last, its status,
+    episodes ended in all).
 
-    Stops after the first step on which an episode ended or the algorithm's step returned a non-zero status.
+    The return and length of every episode that ends go into ``ended`` (at least ``max_ended`` + n copies rows), in
+    order; the chunk stops after the step on which the ``max_ended``-th ended (1: the first episode end), or on which
+    the algorithm's step returned a non-zero status.
     """
+    _, _, _, _, done_length, _, _, _, _, _, _, done_ret = workspace_views(ints, floats)
+    n_ended = n_done = 0
     for step in range(n_steps):
         n_done = vec_step(actions, ints, floats, flags)
         status = algorithm_step(a)
-        if n_done or status:
-            return step + 1, n_done, status
-    return n_steps, 0, 0
+        if n_done:
+            for k in range(actions.shape[0]):
+                if flags[1, k]:
+                    ended[n_ended, 0] = done_ret[k]
+                    ended[n_ended, 1] = done_length[k]
+                    n_ended += 1
+        if status or n_ended >= max_ended:
+            return step + 1, n_done, status, n_ended
+    return n_steps, n_done, 0, n_ended
+
+
+class BoundChunks(NamedTuple):
+    """:func:`learn_chunk` bound to one ``learn()``'s arrays: ``run(n_steps, max_ended)`` and its ``ended`` rows."""
+
+    run: Callable[[int, int], tuple[int, int, int, int]]
+    ended: np.ndarray
 
 
 def bind_chunk(
     learn_step: Callable[[], int], actions: np.ndarray, workspaces: tuple[np.ndarray, ...] | None
-) -> Callable[[int], tuple[int, int, int]] | None:
-    """``n -> learn_chunk(a, actions, *workspaces, n)`` for the step ``learn_step`` binds (``bind_kernel``'s callable
-    over ``a``), entered at the compiled code of these types; None where chunks cannot run: no workspaces (envs that
-    step in Python), or a step whose type has no :func:`chunk_step`."""
+) -> BoundChunks | None:
+    """:func:`learn_chunk` for the step ``learn_step`` binds (``bind_kernel``'s callable over ``a``), entered at the
+    compiled code of these types, with room for :data:`MAX_CHUNK_EPISODES` ended episodes; None where chunks cannot
+    run: no workspaces (envs that step in Python), or a step whose type has no :func:`chunk_step`."""
     bound: tuple[Any, ...] = getattr(learn_step, "args", ())
     if workspaces is None or len(bound) != 1 or type(nb.typeof(bound[0])) not in CHUNKED_STEP_TYPES:
         return None
-    args = (bound[0], actions, *workspaces)
-    entry_point: Any = learn_chunk.compile((*(nb.typeof(arg) for arg in args), nb.int64))
-    return functools.partial(entry_point, *args)
+    ended = np.zeros((MAX_CHUNK_EPISODES + actions.shape[0], 2), dtype=np.float64)
+    args = (bound[0], actions, *workspaces, ended)
+    entry_point: Any = learn_chunk.compile((*(nb.typeof(arg) for arg in args), nb.int64, nb.int64))
+    return BoundChunks(functools.partial(entry_point, *args), ended)
 
 
 def chunk_size(size: int, taken: int, limit: int, seconds: float) -> int:

@@ -266,6 +266,11 @@ class NativeVecEnv(VecEnv, TransitionSource):
                 quiet = self._quiet_infos = [{} for _ in self._copies]
             self.infos = quiet
 
+    def ended_episodes(self, returns_lengths: np.ndarray) -> list[dict[str, Any]]:
+        """Monitor's ``"episode"`` entries of episodes that ended, given as rows of (return, length)."""
+        elapsed = round(time.time() - self._t_start, 6)
+        return [{"r": round(float(r), 6), "l": int(length), "t": elapsed} for r, length in returns_lengths]
+
     def _episode_infos(self) -> list[dict[str, Any]]:
         """The step's infos as DummyVecEnv(Monitor(...)) gives them for ended copies, ``{}`` for the others."""
         elapsed = round(time.time() - self._t_start, 6)

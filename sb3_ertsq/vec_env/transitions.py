@@ -66,6 +66,11 @@ class TransitionSource(ABC):
         compiled code, for chunked learning (:mod:`sb3_ertsq.common.chunks`); None (here): they step in Python."""
         return None
 
+    def ended_episodes(self, returns_lengths: np.ndarray) -> list[dict[str, Any]]:
+        """Monitor's ``"episode"`` entries of episodes that ended inside compiled code over :meth:`chunk_workspaces`,
+        given as rows of (return, length)."""
+        raise NotImplementedError(f"{type(self).__name__} steps in Python only")
+
     def refresh_infos(self, n_done: int) -> None:
         """After steps run in compiled code over :meth:`chunk_workspaces`: set ``infos`` to the last one's, on which
         ``n_done`` episodes ended."""

@@ -118,6 +118,9 @@ class _Report(BaseCallback):
         model = self.model
         return max(1, math.ceil((self.next_at - model.num_timesteps) / model.n_envs))
 
+    def needs_episode_ends(self) -> bool:
+        return False
+
 
 class _Lengths(BaseCallback):
     """The length of every episode the run ends (the paper's learning curve)."""
