@@ -174,3 +174,20 @@ def test_learn_loop_quick_run_prints_every_case(tmp_path: Path) -> None:
     rows = [line for line in result.stdout.splitlines() if line.startswith("| `")]
     assert len(rows) == 4 and all(row.rstrip().endswith("x |") for row in rows)
     assert not page.exists()
+
+
+def test_protocol_quick_run_prints_both_modes(tmp_path: Path) -> None:
+    """`bench_protocol.py --quick` exits 0, prints a row per method and the protocol's wall clock, and writes nothing
+    (its two modes recorded the same episode lengths, or it would have failed)."""
+    page = tmp_path / "benchmarks.md"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_protocol.py"), "--quick", "--output", str(page)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| ") and line.rstrip().endswith("x |")]
+    assert len(rows) == 6 and "the protocol, wall clock" in result.stdout
+    assert not page.exists()
