@@ -44,7 +44,7 @@ from stable_baselines3.common.callbacks import (
     StopTrainingOnMaxEpisodes,
 )
 
-# calls_until_due() of a callback that only episode ends (always real calls) can make act
+#: ``calls_until_due()`` of a callback that only episode ends can make act
 NEVER = 2**62
 
 
@@ -147,7 +147,8 @@ def _any_child(callback: Any) -> bool:
 
 Rule = tuple[Callable[[Any], int | None], Callable[[Any, int, int], None], Callable[[Any], bool]]
 
-# class -> (calls_until_due, skip_calls, needs_episode_ends); StopTrainingOnMaxEpisodes counts episode ends' dones
+#: SB3's callback classes -> (calls_until_due, skip_calls, needs_episode_ends) of theirs; StopTrainingOnMaxEpisodes
+#: counts the dones of episode ends only
 SB3_PERIODS: dict[type, Rule] = {
     CheckpointCallback: (_every_n_calls("save_freq"), count_calls, _never),
     EvalCallback: (_every_n_calls("eval_freq"), count_calls, _never),

@@ -2,7 +2,7 @@
 
 ``learn()`` returns to Python after every env step to call the callbacks (SB3's protocol: ``callback.on_step()``
 once per ``env.step()``). When no callback needs a given step (``sb3_ertsq.callbacks.periods``) and the env is a
-:class:`~sb3_ertsq.vec_env.native.NativeVecEnv`, :func:`learn_chunk` runs up to ``n_steps`` of (env step, learning
+:class:`~sb3_ertsq.vec_env.NativeVecEnv`, ``learn_chunk`` runs up to ``n_steps`` of (env step, learning
 step) at once and returns at the first step that Python must see: an episode end that a callback or the log's dump
 needs (the others' returns and lengths are kept for Monitor's statistics), a non-zero status of the step (a fault,
 or a planner process's statuses), or the last of the ``n_steps``. What is learnt is the same, bit for bit, as
@@ -27,11 +27,13 @@ from numba.core.extending import overload
 
 from sb3_ertsq.vec_env.native_kernels import vec_step, workspace_views
 
-# A chunk's target duration; the first chunk's step limit and the largest
+#: A chunk's target duration, in seconds
 CHUNK_SECONDS = 0.02
+#: The first chunk's step limit
 FIRST_CHUNK_STEPS = 256
+#: The largest step limit of a chunk
 MAX_CHUNK_STEPS = 1 << 20
-# The episodes one chunk may end before it returns, where nothing in Python needs to see each end
+#: The episodes one chunk may end before it returns, where nothing in Python needs to see each end
 MAX_CHUNK_EPISODES = 1024
 
 # The step StructRef types (their numba type classes) that algorithm_step is overloaded for.
@@ -94,7 +96,7 @@ def learn_chunk(
 
 
 class BoundChunks(NamedTuple):
-    """:func:`learn_chunk` bound to one ``learn()``'s arrays: ``run(n_steps, max_ended)`` and its ``ended`` rows."""
+    """``learn_chunk`` bound to one ``learn()``'s arrays: ``run(n_steps, max_ended)`` and its ``ended`` rows."""
 
     run: Callable[[int, int], tuple[int, int, int, int]]
     ended: np.ndarray
@@ -103,7 +105,7 @@ class BoundChunks(NamedTuple):
 def bind_chunk(
     learn_step: Callable[[], int], actions: np.ndarray, workspaces: tuple[np.ndarray, ...] | None
 ) -> BoundChunks | None:
-    """:func:`learn_chunk` for the step ``learn_step`` binds (``bind_kernel``'s callable over ``a``), entered at the
+    """``learn_chunk`` for the step ``learn_step`` binds (``bind_kernel``'s callable over ``a``), entered at the
     compiled code of these types, with room for :data:`MAX_CHUNK_EPISODES` ended episodes; None where chunks cannot
     run: no workspaces (envs that step in Python), or a step whose type has no :func:`chunk_step`."""
     bound: tuple[Any, ...] = getattr(learn_step, "args", ())
