@@ -89,11 +89,14 @@ class StepCounter(BaseCallback):
 
 
 class DeclaredCounter(StepCounter):
-    """:class:`StepCounter` with a declared period (sb3_ertsq.callbacks.periods): only episode ends matter, so
-    ``learn()`` runs in chunks; its ``n_calls`` still counts every step (the benchmark checks it)."""
+    """:class:`StepCounter` with a declared period (sb3_ertsq.callbacks.periods): no call matters, episode ends
+    included, so ``learn()`` runs in chunks; its ``n_calls`` still counts every step (the benchmark checks it)."""
 
     def calls_until_due(self) -> int:
         return NEVER
+
+    def needs_episode_ends(self) -> bool:
+        return False
 
     def _on_step(self) -> bool:
         self.count = self.n_calls
@@ -650,9 +653,9 @@ def write_markdown(path: Path, cases: Sequence[Case], args: argparse.Namespace, 
         "methods' speed depends on the tree's size, so they always start from an empty tree) and times only the "
         "`learn(n)` call, with `CallbackList([CheckpointCallback(save_freq=10**9), a counting BaseCallback])`: a plain "
         "counter, called on every step (rows marked *step by step*: the loop before chunked learning, still what a "
-        "callback without a declared period gets), or one that declares a period (only episode ends matter), so that "
-        "`learn()` runs the steps between episode ends in compiled chunks (the other rows; the benchmark checks that "
-        "the counter's `n_calls` is n). An env id selects the native VecEnv; a `gym.make` env "
+        "callback without a declared period gets), or one that declares that no call matters (episode ends included), "
+        "so that `learn()` runs in compiled chunks (the other rows; the benchmark checks that the counter's `n_calls` "
+        "is n). An env id selects the native VecEnv; a `gym.make` env "
         "goes through SB3's `DummyVecEnv` with `Monitor`. Env stepping feeds precomputed random valid actions; "
         "`gym.make` stepping resets at episode ends. DQN (`torch.set_num_threads(1)`) is timed after its "
         "`learning_starts` random steps, over steps that each cost a share of `gradient_steps=8` updates every "

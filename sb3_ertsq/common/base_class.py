@@ -662,6 +662,9 @@ class TabularAlgorithm(BaseAlgorithm):
         n_envs = source.n_envs
         run_chunk, ended = chunks
         each_end = needs_episode_ends(callback)
+        # a log dump that writes nowhere only restarts the mean TD error: the chunk does that itself (learn_chunk)
+        writes = logger_writes(self)
+        quiet_dumps = log_interval if log_interval is not None and not writes else 0
         on_step = callback.on_step
         infos = source.infos
         refresh = SCHEDULE_REFRESH_STEPS if self.scheduled else 0
@@ -674,11 +677,10 @@ class TabularAlgorithm(BaseAlgorithm):
                 raise RuntimeError(f"{type(callback).__name__}: a callback's period may not change while learning")
             limit = min(limit, due, countdown) if refresh else min(limit, due)
             max_ended = 1 if each_end else MAX_CHUNK_EPISODES
-            if log_interval is not None:
-                # the episode end of the next log dump (which, writing nowhere, still restarts the mean TD error)
-                max_ended = min(max_ended, log_interval - self._episode_num % log_interval)
+            if log_interval is not None and writes:
+                max_ended = min(max_ended, log_interval - self._episode_num % log_interval)  # the next log dump's
             began = time.perf_counter()
-            taken, n_done, status, n_ended = run_chunk(limit, max_ended)
+            taken, n_done, status, n_ended = run_chunk(limit, max_ended, quiet_dumps, self._episode_num)
             size = chunk_size(size, taken, limit, time.perf_counter() - began)
             self.num_timesteps += n_envs * taken
             if taken > 1:

@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 from numba.core.extending import overload
 
+from sb3_ertsq.common.kernels import STAT_REAL_TD, STAT_REAL_UPDATES
 from sb3_ertsq.vec_env.native_kernels import vec_step, workspace_views
 
 #: A chunk's target duration, in seconds
@@ -71,13 +72,17 @@ def learn_chunk(
     ended: np.ndarray,
     n_steps: int,
     max_ended: int,
+    quiet_dumps: int,
+    episodes: int,
 ) -> tuple[int, int, int, int]:
     """Up to ``n_steps`` of (env step, algorithm step); returns (steps taken, episodes ended on the last, its status,
     episodes ended in all).
 
     The return and length of every episode that ends go into ``ended`` (at least ``max_ended`` + n copies rows), in
     order; the chunk stops after the step on which the ``max_ended``-th ended (1: the first episode end), or on which
-    the algorithm's step returned a non-zero status.
+    the algorithm's step returned a non-zero status. With ``quiet_dumps`` > 0, a log dump that writes nowhere is due
+    every ``quiet_dumps`` episodes (``episodes`` ended before the chunk): all it does, restart the mean real TD error
+    (``TabularAlgorithm.dump_logs``), is done here, on the step where the dump falls.
     """
     _, _, _, _, done_length, _, _, _, _, _, _, done_ret = workspace_views(ints, floats)
     n_ended = n_done = 0
@@ -90,6 +95,9 @@ def learn_chunk(
                     ended[n_ended, 0] = done_ret[k]
                     ended[n_ended, 1] = done_length[k]
                     n_ended += 1
+            if quiet_dumps and (episodes + n_ended - n_done) // quiet_dumps != (episodes + n_ended) // quiet_dumps:
+                a.stats[STAT_REAL_TD] = 0.0
+                a.stats[STAT_REAL_UPDATES] = 0.0
         if status or n_ended >= max_ended:
             return step + 1, n_done, status, n_ended
     return n_steps, n_done, 0, n_ended
@@ -98,7 +106,7 @@ def learn_chunk(
 class BoundChunks(NamedTuple):
     """``learn_chunk`` bound to one ``learn()``'s arrays: ``run(n_steps, max_ended)`` and its ``ended`` rows."""
 
-    run: Callable[[int, int], tuple[int, int, int, int]]
+    run: Callable[[int, int, int, int], tuple[int, int, int, int]]
     ended: np.ndarray
 
 
@@ -113,7 +121,7 @@ def bind_chunk(
         return None
     ended = np.zeros((MAX_CHUNK_EPISODES + actions.shape[0], 2), dtype=np.float64)
     args = (bound[0], actions, *workspaces, ended)
-    entry_point: Any = learn_chunk.compile((*(nb.typeof(arg) for arg in args), nb.int64, nb.int64))
+    entry_point: Any = learn_chunk.compile((*(nb.typeof(arg) for arg in args), nb.int64, nb.int64, nb.int64, nb.int64))
     return BoundChunks(functools.partial(entry_point, *args), ended)
 
 
