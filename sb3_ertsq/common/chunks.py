@@ -46,8 +46,10 @@ def algorithm_step(a: Any) -> int:
     raise NotImplementedError("algorithm_step runs in compiled code only; from Python call the step kernel itself")
 
 
-def chunk_step(typeclass: type, kernel: Any) -> None:
-    """Make ``kernel`` the :func:`algorithm_step` of StructRefs of ``typeclass`` (an algorithm's step type class)."""
+def chunk_step(proxy: type, kernel: Any) -> None:
+    """Make ``kernel`` the :func:`algorithm_step` of StructRefs of ``proxy`` (an algorithm's step StructRef class, made
+    by ``define_struct``); called by the algorithm's class module, which only the learning process imports."""
+    typeclass = proxy.typeclass  # type: ignore[attr-defined]
 
     @overload(algorithm_step, inline="always")
     def _impl(a: Any) -> Any:

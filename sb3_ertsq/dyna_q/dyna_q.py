@@ -161,7 +161,7 @@ def dyna_q_step(a: Any) -> int:
     return OK
 
 
-chunk_step(DynaQArraysType, dyna_q_step)
+chunk_step(DynaQArrays, dyna_q_step)
 
 
 # transition_model -> the model component

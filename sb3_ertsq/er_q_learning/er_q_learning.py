@@ -131,7 +131,7 @@ def er_q_learning_step(a: Any) -> int:
     return OK
 
 
-chunk_step(ERQLearningArraysType, er_q_learning_step)
+chunk_step(ERQLearningArrays, er_q_learning_step)
 
 
 class ERQLearning(TabularAlgorithm):

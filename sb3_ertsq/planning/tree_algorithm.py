@@ -15,6 +15,7 @@ import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_ertsq.common.base_class import ComponentT, TabularAlgorithm
+from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.faults import DESCRIPTIONS, OK, NonFiniteValueError
@@ -24,6 +25,7 @@ from sb3_ertsq.models.component import ModelComponent
 from sb3_ertsq.models.state_memory import StateMemory
 from sb3_ertsq.models.tree.layout import N_PARAMS_FIXED, SPLIT_RULES
 from sb3_ertsq.models.tree.model import TreeModel
+from sb3_ertsq.planning.process import kernels as pk
 from sb3_ertsq.planning.process.planner import PlannerProcess
 from sb3_ertsq.planning.process.session import PlannerSession
 from sb3_ertsq.planning.tree_partition import TreePartition
@@ -48,6 +50,11 @@ UNSPLIT_WARNING_SAMPLES = 20_000
 STATE_VARIANCE_UNITS = ("range", "cells")
 # Table I's σ²_sth, 0.032411465 cells² of the 40 x 40 grid, in squared fractions of the range: 0.032411465 / 40²
 TABLE_I_STATE_VARIANCE_IN_RANGES = 0.032411465 / 40**2
+
+
+# the tree methods' step, and the learner's with a planner process, run in chunks too (sb3_ertsq.common.chunks)
+chunk_step(TreePlanningArrays, tree_planning_step)
+chunk_step(pk.ProcessLearnerArrays, pk.learner_step)
 
 
 class TreeModelAlgorithm(TabularAlgorithm):

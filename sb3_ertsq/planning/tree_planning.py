@@ -19,7 +19,6 @@ import numba as nb
 import numpy as np
 from numba.experimental import structref
 
-from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import (
     STAT_PLANNING_TD,
     STAT_PLANNING_UPDATES,
@@ -245,6 +244,3 @@ def tree_planning_step(a: Any) -> int:
             return NON_FINITE_PLANNING_UPDATE
     next_actions(a, h)
     return OK
-
-
-chunk_step(TreePlanningArraysType, tree_planning_step)

@@ -9,6 +9,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
 from sb3_ertsq.core.structs import make_struct
@@ -26,6 +27,9 @@ from sb3_ertsq.prioritized_erts_q.sweeping import (
     prioritized_step,
 )
 from sb3_ertsq.representation.uniform_grid import Bounds
+
+# its step runs in chunks too (sb3_ertsq.common.chunks)
+chunk_step(PrioritizedPlanningArrays, prioritized_step)
 
 MAX_PREDECESSORS_PER_CELL = 1024
 

@@ -28,7 +28,6 @@ from typing import Any
 import numba as nb
 from numba.experimental import structref
 
-from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import define_step_struct, next_actions, q_target, real_updates_tracking, step_fault
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.records import record_dtype
@@ -162,6 +161,3 @@ def prioritized_step(a: Any) -> int:
             return NON_FINITE_PLANNING_UPDATE
     next_actions(a, h)
     return OK
-
-
-chunk_step(PrioritizedPlanningArraysType, prioritized_step)

@@ -48,7 +48,7 @@ def q_learning_step(a: Any) -> int:
     return OK
 
 
-chunk_step(QLearningArraysType, q_learning_step)
+chunk_step(QLearningArrays, q_learning_step)
 
 
 class QLearning(TabularAlgorithm):

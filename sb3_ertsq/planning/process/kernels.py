@@ -29,7 +29,6 @@ from typing import Any
 import numba as nb
 from numba.experimental import structref
 
-from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import define_step_struct, next_actions, real_updates_tracking, step_fault
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.structs import StructType, define_struct
@@ -129,9 +128,6 @@ def learner_step(a: Any) -> int:
         return HANDED_OVER
     next_actions(a, h)
     return OK
-
-
-chunk_step(ProcessLearnerArraysType, learner_step)
 
 
 @nb.njit(cache=True, error_model="numpy")
