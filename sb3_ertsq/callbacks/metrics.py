@@ -25,7 +25,14 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import HParam
 
-from sb3_ertsq.callbacks.periods import NEVER, calls_until_multiple, earliest, needs_episode_ends, skip_calls
+from sb3_ertsq.callbacks.periods import (
+    NEVER,
+    EveryFreqCalls,
+    calls_until_multiple,
+    earliest,
+    needs_episode_ends,
+    skip_calls,
+)
 from sb3_ertsq.core.validation import check_int
 
 if TYPE_CHECKING:
@@ -41,7 +48,7 @@ _NOT_HYPERPARAMETERS = frozenset(
 _STORED_AS = {"stats_window_size": "_stats_window_size"}
 
 
-class PeriodicCallback(BaseCallback):
+class PeriodicCallback(EveryFreqCalls, BaseCallback):
     """Base of callbacks that act once every ``freq`` calls (one call per ``env.step()``, i.e. ``n_envs`` timesteps).
 
     ``on_step`` is overridden so that the calls in between cost one increment and one test: ``num_timesteps`` is
@@ -61,17 +68,6 @@ class PeriodicCallback(BaseCallback):
             return True
         self.num_timesteps = self.model.num_timesteps
         return self._on_step()
-
-    def calls_until_due(self) -> int:
-        """The next call whose count is a multiple of ``freq`` (sb3_ertsq.callbacks.periods)."""
-        return calls_until_multiple(self.n_calls, self.freq)
-
-    def skip_calls(self, n: int, num_timesteps: int) -> None:
-        # as on_step: the calls in between only count
-        self.n_calls += n
-
-    def needs_episode_ends(self) -> bool:
-        return False
 
 
 class LearnerStatsCallback(PeriodicCallback):

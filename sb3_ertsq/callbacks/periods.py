@@ -106,6 +106,25 @@ def calls_until_multiple(n_calls: int, freq: int) -> int:
     return freq - n_calls % freq
 
 
+class EveryFreqCalls:
+    """The declared period of a callback whose own ``on_step`` acts on every ``freq``-th call only and counts the
+    others (mixed in before its ``BaseCallback`` base)."""
+
+    freq: int
+    n_calls: int
+
+    def calls_until_due(self) -> int:
+        """The next call whose count is a multiple of ``freq``."""
+        return calls_until_multiple(self.n_calls, self.freq)
+
+    def skip_calls(self, n: int, num_timesteps: int) -> None:
+        # as such an on_step: the calls in between only count
+        self.n_calls += n
+
+    def needs_episode_ends(self) -> bool:
+        return False
+
+
 # ------------------------------------------------------------------ SB3's callbacks
 def _every_n_calls(freq_attribute: str) -> Callable[[Any], int]:
     def due(callback: Any) -> int:

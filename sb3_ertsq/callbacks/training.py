@@ -10,7 +10,7 @@ from pathlib import Path
 from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 
 from sb3_ertsq.callbacks.metrics import PeriodicCallback
-from sb3_ertsq.callbacks.periods import NEVER, calls_until_multiple
+from sb3_ertsq.callbacks.periods import NEVER, EveryFreqCalls
 from sb3_ertsq.core.validation import check_int, check_real
 
 
@@ -143,7 +143,7 @@ class ModelCheckpointCallback(PeriodicCallback):
         return True
 
 
-class PeriodicProgressBarCallback(ProgressBarCallback):
+class PeriodicProgressBarCallback(EveryFreqCalls, ProgressBarCallback):
     """SB3's progress bar (tqdm + rich), advanced every ``freq`` calls instead of every call.
 
     :param freq: update the bar every ``freq`` calls (>= 1)
@@ -166,16 +166,6 @@ class PeriodicProgressBarCallback(ProgressBarCallback):
         if self.n_calls % self.freq:
             return True
         return self._on_step()
-
-    def calls_until_due(self) -> int:
-        """The next call whose count is a multiple of ``freq`` (sb3_ertsq.callbacks.periods)."""
-        return calls_until_multiple(self.n_calls, self.freq)
-
-    def skip_calls(self, n: int, num_timesteps: int) -> None:
-        self.n_calls += n
-
-    def needs_episode_ends(self) -> bool:
-        return False
 
     def _on_step(self) -> bool:
         now = self.model.num_timesteps
