@@ -89,6 +89,9 @@ def test_a_trial_of_several_seeds_is_the_mean_of_its_seeds_scores(tmp_path):
         seeds_per_trial=3,
         pruner="none",
         output_dir=str(tmp_path),
+        # the sampler is seeded per process: a step size this large learns within the budget from any seed, so the
+        # seeds' scores differ (a small one can fail to reach the goal from all three: -2000 each)
+        search={"learning_rate": [0.5, 0.6], "gamma": [0.9, 0.95]},
     )
     study = run_sweep(settings, log=quiet)
     trials = study.get_trials()
