@@ -26,7 +26,8 @@ import numpy as np
 from numba.core.extending import overload
 
 from sb3_ertsq.common.kernels import STAT_REAL_TD, STAT_REAL_UPDATES
-from sb3_ertsq.vec_env.native_kernels import vec_step, workspace_views
+from sb3_ertsq.core.borrow import borrowed
+from sb3_ertsq.vec_env.native_kernels import step_copies, workspace_views
 
 #: A chunk's target duration, in seconds
 CHUNK_SECONDS = 0.02
@@ -86,10 +87,15 @@ def learn_chunk(
     every ``quiet_dumps`` episodes (``episodes`` ended before the chunk): all it does, restart the mean real TD error
     (``TabularAlgorithm.dump_logs``), is done here, on the step where the dump falls.
     """
-    _, _, _, _, done_length, _, _, _, _, _, _, done_ret = workspace_views(ints, floats)
+    # the env's arrays borrowed (sb3_ertsq.core.borrow): counting the references of each view on every step of the
+    # loop cost more than the env step itself
+    actions, flags, ended = borrowed(actions), borrowed(flags), borrowed(ended)
+    views = workspace_views(borrowed(ints), borrowed(floats))
+    done_length, done_ret = views[4], views[11]
+    kind, max_steps = ints[0], ints[1]
     n_ended = n_done = 0
     for step in range(n_steps):
-        n_done = vec_step(actions, ints, floats, flags)
+        n_done = step_copies(actions, flags, kind, max_steps, views)
         status = algorithm_step(a)
         if n_done:
             for k in range(actions.shape[0]):

@@ -29,12 +29,13 @@ from sb3_ertsq.common.kernels import (
     real_updates_tracking,
     step_fault,
 )
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.rng import randint
 from sb3_ertsq.core.structs import StructType
 from sb3_ertsq.models.state_memory import N_SEEN, state_memory_draw, state_memory_record
-from sb3_ertsq.models.tree.kernels import tree_count_planning, tree_descend, tree_predict_next
+from sb3_ertsq.models.tree.kernels import count_planning, descend, predict_next
 from sb3_ertsq.models.tree.layout import N_NODES, PLAN_COUNT, PLAN_COUNT_A
 from sb3_ertsq.models.tree.split import tree_insert
 from sb3_ertsq.planning.action_selection import select_action
@@ -131,8 +132,10 @@ def recorded_state_leaf(a: Any, row: int) -> int:
     exactly :func:`~sb3_ertsq.models.tree.kernels.tree_lookup`'s answer — usually in zero steps instead of the tree's
     depth.
     """
-    leaf = tree_descend(a.tree, a.leaf_cache[row], a.recorded_states.rows[row])
-    a.leaf_cache[row] = leaf
+    leaf_cache = borrowed(a.leaf_cache)
+    point = borrowed(a.recorded_states.rows)[row]
+    leaf = descend(borrowed(a.tree.node_int), borrowed(a.tree.node_float), leaf_cache[row], point)
+    leaf_cache[row] = leaf
     return leaf
 
 
@@ -141,17 +144,29 @@ def draw_recorded_state(a: Any) -> tuple[int, int, int]:
     """Algorithm 4, step 2: a state i_t drawn uniformly from I_R, as (row, its leaf, s_t = discrete(i_t))."""
     row = state_memory_draw(a.recorded_states, a.rng)
     leaf = recorded_state_leaf(a, row)
-    return row, leaf, row_of(a.representation, a.recorded_states.rows[row])
+    return row, leaf, row_of(a.representation, borrowed(a.recorded_states.rows)[row])
 
 
 @nb.njit(cache=True, error_model="numpy")
 def simulated_next_cell(a: Any, row: int, leaf: int, action: int) -> tuple[bool, float, bool, int]:
     """(known, r̄, terminal, s_{t+1}) that the tree model predicts for I_R's state ``row`` in ``leaf`` and
     ``action``: i_{t+1} = i_t + μ (eq. 17), kept inside the state space; s_{t+1} is -1 when nothing is known."""
-    known, reward, terminal = tree_predict_next(a.tree, leaf, action, a.recorded_states.rows[row], a.mu, a.next_point)
+    # every array borrowed (sb3_ertsq.core.borrow): A + 1 of these per planning update, each counting the references
+    # of the seven arrays it reads cost more than the prediction itself
+    next_point = borrowed(a.next_point)
+    known, reward, terminal = predict_next(
+        borrowed(a.tree.leaf_stats),
+        borrowed(a.tree.params),
+        borrowed(a.tree.node_float),
+        leaf,
+        action,
+        borrowed(a.recorded_states.rows)[row],
+        borrowed(a.mu),
+        next_point,
+    )
     if not known:
         return False, 0.0, False, -1
-    return True, reward, terminal, row_of(a.representation, a.next_point)
+    return True, reward, terminal, row_of(a.representation, next_point)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -162,23 +177,35 @@ def simulated_update(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -
     leaf holds no sample of ã nothing is known to simulate, and no Q-update is made. Returns False when the update
     would make Q non-finite (it is then not applied).
     """
-    tree_count_planning(a.tree, leaf, action)
+    count_planning(borrowed(a.tree.node_int), leaf, action)
     if h.counts_per_cell:
-        a.cell_plan_counts[s, 0] += 1
-        a.cell_plan_counts[s, 1 + action] += 1
+        cell_plan_counts = borrowed(a.cell_plan_counts)
+        cell_plan_counts[s, 0] += 1
+        cell_plan_counts[s, 1 + action] += 1
     known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
     if not known:
         return True
-    point = a.recorded_states.rows[row]
+    point = borrowed(a.recorded_states.rows)[row]
     delta = q_update(
-        a.q_representation, a.q, s, point, action, reward, s_next, a.next_point, terminal, h.learning_rate, h.gamma
+        a.q_representation,
+        borrowed(a.q),
+        s,
+        point,
+        action,
+        reward,
+        s_next,
+        borrowed(a.next_point),
+        terminal,
+        h.learning_rate,
+        h.gamma,
     )
     if not math.isfinite(delta):
         return False
     # ΔQ: this update's |δ|; accumulated: the pair was planned, its account starts again from 0
-    a.delta_q[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)
-    a.stats[STAT_PLANNING_TD] += abs(delta)
-    a.stats[STAT_PLANNING_UPDATES] += 1.0
+    borrowed(a.delta_q)[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)
+    stats = borrowed(a.stats)
+    stats[STAT_PLANNING_TD] += abs(delta)
+    stats[STAT_PLANNING_UPDATES] += 1.0
     return True
 
 
@@ -187,12 +214,12 @@ def predicted_delta_q(a: Any, h: Any, row: int, leaf: int, s: int) -> np.ndarray
     """|δ| of eq. 3 for each action as the tree model would simulate it from I_R's state ``row`` now (0 where the
     leaf holds no sample of the action), in the scratch vector ``a.predicted_delta_q``."""
     out = a.predicted_delta_q
-    point = a.recorded_states.rows[row]
+    point, next_point, q = borrowed(a.recorded_states.rows)[row], borrowed(a.next_point), borrowed(a.q)
     for action in range(out.shape[0]):
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
         if known:
-            target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)
-            out[action] = abs(target - q_value(a.q_representation, a.q, s, point, action))
+            target = q_target(a.q_representation, q, reward, s_next, next_point, terminal, h.gamma)
+            out[action] = abs(target - q_value(a.q_representation, q, s, point, action))
         else:
             out[action] = 0.0
     return out
@@ -201,19 +228,20 @@ def predicted_delta_q(a: Any, h: Any, row: int, leaf: int, s: int) -> np.ndarray
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def planning_action(a: Any, h: Any, row: int, leaf: int, s: int) -> int:
     """Algorithm 4, step 3: the planning action for I_R's state ``row`` (in ``leaf``, cell ``s``)."""
+    rng = borrowed(a.rng)
     if h.planning_action == RANDOM_ACTION:
         # tree-based Dyna-Q (ref. [27]): a uniformly random action
-        return randint(a.rng, a.q.shape[1])
+        return randint(rng, a.q.shape[1])
     # ERTS-Q: the action-selection function of eq. 13, with C counted per cell or per leaf
-    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else a.delta_q[s]
+    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else borrowed(a.delta_q)[s]
     if h.counts_per_cell:
-        counts, count_row, total = a.cell_plan_counts, s, a.cell_plan_counts[s, 0]
-        first_col = 1
+        counts, count_row, first_col = borrowed(a.cell_plan_counts), s, 1
+        total = counts[s, 0]
     else:
-        counts, count_row, total = a.tree.node_int, leaf, a.tree.node_int[leaf, PLAN_COUNT]
-        first_col = PLAN_COUNT_A
+        counts, count_row, first_col = borrowed(a.tree.node_int), leaf, PLAN_COUNT_A
+        total = counts[leaf, PLAN_COUNT]
     lam, nu = h.exploration_weight, h.unvisited_count
-    return select_action(delta_q, counts, count_row, first_col, total, lam, nu, a.rng, h.relative_delta_q, h.log1p)
+    return select_action(delta_q, counts, count_row, first_col, total, lam, nu, rng, h.relative_delta_q, h.log1p)
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")

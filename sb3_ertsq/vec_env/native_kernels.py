@@ -17,6 +17,8 @@ gymnasium env's. Workspaces, with n copies and d state dimensions, cut up by :fu
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba as nb
 import numpy as np
 
@@ -77,10 +79,14 @@ def vec_step(actions: np.ndarray, ints: np.ndarray, floats: np.ndarray, flags: n
     Episode bookkeeping as ``Monitor(TimeLimit(env, max_steps))``: a copy is truncated when it reaches
     ``max_steps`` steps without terminating. Workspace layout in the module docstring.
     """
-    bins, next_cell, reset_cell, length, done_length, rng, low, high, states, rewards, ret, done_ret = workspace_views(
-        ints, floats
-    )
-    kind, max_steps = ints[0], ints[1]
+    return step_copies(actions, flags, ints[0], ints[1], workspace_views(ints, floats))
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def step_copies(actions: np.ndarray, flags: np.ndarray, kind: int, max_steps: int, views: Any) -> int:
+    """:func:`vec_step` on the workspaces already cut up (``views``: :func:`workspace_views`'s tuple), for a loop
+    of many steps: ``learn_chunk`` cuts them up once, from borrowed workspaces (:mod:`sb3_ertsq.core.borrow`)."""
+    bins, next_cell, reset_cell, length, done_length, rng, low, high, states, rewards, ret, done_ret = views
     n_done = 0
     for k in range(actions.shape[0]):
         state = states[2, k]

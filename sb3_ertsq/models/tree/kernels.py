@@ -79,14 +79,11 @@ def tree_lookup(tree: Any, state: np.ndarray) -> int:
     return descend(tree.node_int, tree.node_float, 0, state)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def tree_predict_leaf(tree: Any, leaf: int, action: int, mu_out: np.ndarray) -> tuple[bool, float, bool]:
-    """(known, r̄, terminal) of (leaf, action); ``mu_out`` (d,) receives μ_a^i in the state's units (eq. 14-15).
-
-    ``known`` is False when the leaf stores no sample of ``action`` (``mu_out`` is then zero); terminal is
-    predicted when more than half of the leaf's samples of ``action`` were terminal.
-    """
-    leaf_stats, params = tree.leaf_stats, tree.params
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def predict_leaf(
+    leaf_stats: np.ndarray, params: np.ndarray, leaf: int, action: int, mu_out: np.ndarray
+) -> tuple[bool, float, bool]:
+    """:func:`tree_predict_leaf` on the tree's arrays ``leaf_stats`` and ``params``."""
     n_dims = mu_out.shape[0]
     n = leaf_stats[leaf, action, COUNT]
     if n <= 0.0:
@@ -102,18 +99,42 @@ def tree_predict_leaf(tree: Any, leaf: int, action: int, mu_out: np.ndarray) -> 
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
+def predict_next(
+    leaf_stats: np.ndarray,
+    params: np.ndarray,
+    node_float: np.ndarray,
+    leaf: int,
+    action: int,
+    state: np.ndarray,
+    mu_out: np.ndarray,
+    next_out: np.ndarray,
+) -> tuple[bool, float, bool]:
+    """:func:`tree_predict_next` on the tree's arrays ``leaf_stats``, ``params`` and ``node_float``."""
+    known, reward, terminal = predict_leaf(leaf_stats, params, leaf, action, mu_out)
+    if known:
+        n_dims = state.shape[0]
+        for d in range(n_dims):
+            next_out[d] = min(max(state[d] + mu_out[d], node_float[0, BOX_LOW + d]), node_float[0, box_high_col(n_dims) + d])
+    return known, reward, terminal
+
+
+@nb.njit(cache=True, error_model="numpy")
+def tree_predict_leaf(tree: Any, leaf: int, action: int, mu_out: np.ndarray) -> tuple[bool, float, bool]:
+    """(known, r̄, terminal) of (leaf, action); ``mu_out`` (d,) receives μ_a^i in the state's units (eq. 14-15).
+
+    ``known`` is False when the leaf stores no sample of ``action`` (``mu_out`` is then zero); terminal is
+    predicted when more than half of the leaf's samples of ``action`` were terminal.
+    """
+    return predict_leaf(tree.leaf_stats, tree.params, leaf, action, mu_out)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def tree_predict_next(
     tree: Any, leaf: int, action: int, state: np.ndarray, mu_out: np.ndarray, next_out: np.ndarray
 ) -> tuple[bool, float, bool]:
     """eq. 14-17 for ``state`` in ``leaf``: (known, r̄, terminal) as :func:`tree_predict_leaf`, and in ``next_out``
     (d,) the predicted next state i_{t+1} = i_t + μ, kept inside the root's box (the state space)."""
-    known, reward, terminal = tree_predict_leaf(tree, leaf, action, mu_out)
-    if known:
-        node_float = tree.node_float
-        n_dims = state.shape[0]
-        for d in range(n_dims):
-            next_out[d] = min(max(state[d] + mu_out[d], node_float[0, BOX_LOW + d]), node_float[0, box_high_col(n_dims) + d])
-    return known, reward, terminal
+    return predict_next(tree.leaf_stats, tree.params, tree.node_float, leaf, action, state, mu_out, next_out)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -122,12 +143,17 @@ def tree_predict(tree: Any, state: np.ndarray, action: int, mu_out: np.ndarray) 
     return tree_predict_leaf(tree, tree_lookup(tree, state), action, mu_out)
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def count_planning(node_int: np.ndarray, leaf: int, action: int) -> None:
+    """:func:`tree_count_planning` on the tree's array ``node_int``."""
+    node_int[leaf, PLAN_COUNT] += 1
+    node_int[leaf, PLAN_COUNT_A + action] += 1
+
+
 @nb.njit(cache=True, error_model="numpy")
 def tree_count_planning(tree: Any, leaf: int, action: int) -> None:
     """One more planning update from ``leaf`` with ``action``: C_Node(i) and C_Node(i,a) of eq. 13."""
-    node_int = tree.node_int
-    node_int[leaf, PLAN_COUNT] += 1
-    node_int[leaf, PLAN_COUNT_A + action] += 1
+    count_planning(tree.node_int, leaf, action)
 
 
 # ---------------------------------------------------------------------------------------------------------------
