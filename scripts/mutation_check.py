@@ -106,8 +106,8 @@ MUTANTS = (
     Mutant(
         "advance-to-terminal",
         "sb3_ertsq/common/kernels.py",
-        "            a.state[k, d] = a.reset_state[k, d]",
-        "            a.state[k, d] = a.next_state[k, d]",
+        "            state[k, d] = reset_state[k, d]",
+        "            state[k, d] = a.next_state[k, d]",
         "after an episode end, i_t is the terminal observation instead of the reset one",
     ),
     # Q-learning with experience replay
@@ -210,8 +210,7 @@ MUTANTS = (
     Mutant(
         "tree-no-q-update",
         "sb3_ertsq/planning/tree_planning.py",
-        "    delta = q_update(\n        a.q_representation, a.q, s, point, action, reward, s_next, a.next_point, terminal,"
-        " h.learning_rate, h.gamma\n    )",
+        "    delta = q_update_toward(a.q_representation, borrowed(a.q), s, point, action, target, h.learning_rate)",
         "    delta = 0.0",
         "a planning step makes no Q update",
     ),
@@ -226,15 +225,15 @@ MUTANTS = (
     Mutant(
         "no-planning-counts",
         "sb3_ertsq/planning/tree_planning.py",
-        "    tree_count_planning(a.tree, leaf, action)",
+        "    count_planning(borrowed(a.tree.node_int), leaf, action)",
         "    pass",
         "C_Node(i) and C_Node(i,a) of eq. 13 never counted",
     ),
     Mutant(
         "no-real-delta-q",
         "sb3_ertsq/common/kernels.py",
-        "        a.delta_q[a.cell[k], a.actions[k]] = delta",
-        "        pass",
+        "        else:\n            delta_q[a.cell[k], a.actions[k]] = delta",
+        "        else:\n            pass",
         "ΔQ of eq. 13 ignores the real updates",
     ),
     # eq. 13
@@ -278,36 +277,36 @@ MUTANTS = (
     Mutant(
         "accumulated-delta-q-overwrites",
         "sb3_ertsq/common/kernels.py",
-        "            a.delta_q[a.cell[k], a.actions[k]] += delta",
-        "            a.delta_q[a.cell[k], a.actions[k]] = delta",
+        "            delta_q[a.cell[k], a.actions[k]] += delta",
+        "            delta_q[a.cell[k], a.actions[k]] = delta",
         "delta_q='accumulated' keeps only the latest |δ| of the real updates",
     ),
     Mutant(
         "accumulated-delta-q-never-reset",
         "sb3_ertsq/planning/tree_planning.py",
-        "    a.delta_q[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)",
-        "    a.delta_q[s, action] = abs(delta)",
+        "    borrowed(a.delta_q)[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)",
+        "    borrowed(a.delta_q)[s, action] = abs(delta)",
         "delta_q='accumulated' is not reset when the pair is planned",
     ),
     Mutant(
         "predicted-delta-q-ignored",
         "sb3_ertsq/planning/tree_planning.py",
-        "    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else a.delta_q[s]",
-        "    delta_q = a.delta_q[s]",
+        "    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else borrowed(a.delta_q)[s]",
+        "    delta_q = borrowed(a.delta_q)[s]",
         "delta_q='predicted' reads the stored ΔQ",
     ),
     Mutant(
         "predicted-delta-q-no-gamma",
         "sb3_ertsq/planning/tree_planning.py",
-        "            target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)",
+        "            target = q_target(a.q_representation, q, reward, s_next, next_point, terminal, h.gamma)",
         "            target = reward",
         "delta_q='predicted' leaves out γ max Q(s')",
     ),
     Mutant(
         "cell-counts-not-counted",
         "sb3_ertsq/planning/tree_planning.py",
-        "        a.cell_plan_counts[s, 1 + action] += 1",
-        "        a.cell_plan_counts[s, 1] += 1",
+        "        cell_plan_counts[s, 1 + action] += 1",
+        "        cell_plan_counts[s, 1] += 1",
         "planning_counts='cell' counts every planning update as action 0's",
     ),
     Mutant(
@@ -372,7 +371,8 @@ MUTANTS = (
     Mutant(
         "row-of-always-zero",
         "sb3_ertsq/representation/uniform_grid.py",
-        "        return cell_of(point, representation.low, representation.high, representation.bins)",
+        "        return cell_of(point, borrowed(representation.low), borrowed(representation.high), "
+        "borrowed(representation.bins))",
         "        return 0",
         "the grid's compiled row_of puts every simulated state in cell 0",
     ),
@@ -408,8 +408,8 @@ MUTANTS = (
     Mutant(
         "er-points-not-stored",
         "sb3_ertsq/er_q_learning/er_q_learning.py",
-        "                a.table_points[slot, 0, d] = a.state[k, d]",
-        "                a.table_points[slot, 0, d] = 0.0",
+        "                table_points[slot, 0, d] = a.state[k, d]",
+        "                table_points[slot, 0, d] = 0.0",
         "ERQLearning under tile coding replays from the origin instead of the experience's state",
     ),
     Mutant(

@@ -17,6 +17,7 @@ import numpy as np
 from numba.experimental import structref
 
 from sb3_ertsq.common.traces import decay_traces, traced_update
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import (
     DESCRIPTIONS,
     MAX_MAGNITUDE,
@@ -88,6 +89,15 @@ def q_update(
     be finite is not applied and returns NaN.
     """
     target = q_target(representation, q, r, s_next, next_point, terminal, gamma)
+    return q_update_toward(representation, q, s, point, a, target, learning_rate)
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def q_update_toward(
+    representation: Any, q: np.ndarray, s: int, point: np.ndarray, a: int, target: float, learning_rate: float
+) -> float:
+    """eq. 3 toward a target already computed (:func:`q_target`): Q(s,a) <- Q(s,a) + β(target - Q(s,a)). Returns
+    δ, or NaN for an update whose result would not be finite (then not applied)."""
     current = q_value(representation, q, s, point, a)
     delta = target - current
     step = learning_rate * delta
@@ -170,19 +180,22 @@ def step_fault(a: Any, h: Any) -> int:
     would overflow the models' statistics), or an eq. 3 update that would not be finite; OK (0) when the step may be
     learnt.
     """
-    for k in range(a.rewards.shape[0]):
-        if not math.isfinite(a.rewards[k]):
+    # borrowed (sb3_ertsq.core.borrow): the reference counts of these arrays cost as much as the checks
+    rewards, next_state, reset_state = borrowed(a.rewards), borrowed(a.next_state), borrowed(a.reset_state)
+    q, state = borrowed(a.q), borrowed(a.state)
+    for k in range(rewards.shape[0]):
+        if not math.isfinite(rewards[k]):
             return NON_FINITE_REWARD
-        if abs(a.rewards[k]) > MAX_MAGNITUDE:
+        if abs(rewards[k]) > MAX_MAGNITUDE:
             return VALUE_TOO_LARGE
-        for d in range(a.next_state.shape[1]):
-            if not (math.isfinite(a.next_state[k, d]) and math.isfinite(a.reset_state[k, d])):
+        for d in range(next_state.shape[1]):
+            if not (math.isfinite(next_state[k, d]) and math.isfinite(reset_state[k, d])):
                 return NON_FINITE_OBSERVATION
-            if abs(a.next_state[k, d]) > MAX_MAGNITUDE or abs(a.reset_state[k, d]) > MAX_MAGNITUDE:
+            if abs(next_state[k, d]) > MAX_MAGNITUDE or abs(reset_state[k, d]) > MAX_MAGNITUDE:
                 return VALUE_TOO_LARGE
         rep, s, action = a.q_representation, a.cell[k], a.actions[k]
-        target = q_target(rep, a.q, a.rewards[k], a.next_cell[k], a.next_state[k], a.terminated[k], h.gamma)
-        current = q_value(rep, a.q, s, a.state[k], action)
+        target = q_target(rep, q, rewards[k], a.next_cell[k], next_state[k], a.terminated[k], h.gamma)
+        current = q_value(rep, q, s, state[k], action)
         if not math.isfinite(current + h.learning_rate * (target - current)):
             return NON_FINITE_UPDATE
     return OK
@@ -221,13 +234,13 @@ def real_update(a: Any, h: Any, k: int) -> float:
     """eq. 3 on env copy k's real transition (i_t, a_t, r_{t+1}, i_{t+1}); returns δ."""
     return q_update(
         a.q_representation,
-        a.q,
+        borrowed(a.q),
         a.cell[k],
-        a.state[k],
+        borrowed(a.state)[k],
         a.actions[k],
         a.rewards[k],
         a.next_cell[k],
-        a.next_state[k],
+        borrowed(a.next_state)[k],
         a.terminated[k],
         h.learning_rate,
         h.gamma,
@@ -237,24 +250,26 @@ def real_update(a: Any, h: Any, k: int) -> float:
 @nb.njit(cache=True, error_model="numpy")
 def real_updates(a: Any, h: Any) -> None:
     """Algorithm 2, step 6: eq. 3 on the real transition of every env copy (Watkins's Q(λ) with ``trace_decay``)."""
+    stats = borrowed(a.stats)
     for k in range(a.cell.shape[0]):
         delta = abs(traced_update(a, h, k) if h.trace_decay > 0.0 else real_update(a, h, k))
-        a.stats[STAT_REAL_TD] += delta
-        a.stats[STAT_REAL_UPDATES] += 1.0
+        stats[STAT_REAL_TD] += delta
+        stats[STAT_REAL_UPDATES] += 1.0
 
 
 @nb.njit(cache=True, error_model="numpy")
 def real_updates_tracking(a: Any, h: Any, accumulate: bool) -> None:
     """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13), or
     adding it to what the pair has gathered since it was last planned (``accumulate``)."""
+    stats, delta_q = borrowed(a.stats), borrowed(a.delta_q)
     for k in range(a.cell.shape[0]):
         delta = abs(traced_update(a, h, k) if h.trace_decay > 0.0 else real_update(a, h, k))
         if accumulate:
-            a.delta_q[a.cell[k], a.actions[k]] += delta
+            delta_q[a.cell[k], a.actions[k]] += delta
         else:
-            a.delta_q[a.cell[k], a.actions[k]] = delta
-        a.stats[STAT_REAL_TD] += delta
-        a.stats[STAT_REAL_UPDATES] += 1.0
+            delta_q[a.cell[k], a.actions[k]] = delta
+        stats[STAT_REAL_TD] += delta
+        stats[STAT_REAL_UPDATES] += 1.0
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -262,10 +277,11 @@ def advance(a: Any) -> None:
     """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
     # element by element: an array-to-slice copy (``a.state[:] = ...``) makes numba compile its shape-mismatch
     # message, seconds of every cold start (docs/benchmarks.md, cold start)
-    for k in range(a.cell.shape[0]):
-        a.cell[k] = a.reset_cell[k]
-        for d in range(a.state.shape[1]):
-            a.state[k, d] = a.reset_state[k, d]
+    cell, state, reset_state = borrowed(a.cell), borrowed(a.state), borrowed(a.reset_state)
+    for k in range(cell.shape[0]):
+        cell[k] = a.reset_cell[k]
+        for d in range(state.shape[1]):
+            state[k, d] = reset_state[k, d]
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -273,6 +289,7 @@ def next_actions(a: Any, h: Any) -> None:
     """The end of every step: i_t <- the observation to act from next, then ε-greedy actions for it (Algorithm 2,
     step 2)."""
     advance(a)
-    epsilon_greedy(a.q_representation, a.q, a.cell, a.state, h.exploration_rate, a.rng, a.actions)
+    q, cell, state, rng, actions = borrowed(a.q), borrowed(a.cell), borrowed(a.state), borrowed(a.rng), borrowed(a.actions)
+    epsilon_greedy(a.q_representation, q, cell, state, h.exploration_rate, rng, actions)
     if h.trace_decay > 0.0:
         decay_traces(a, h)

@@ -25,6 +25,7 @@ from sb3_ertsq.common.kernels import (
 )
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.structs import StructType
@@ -148,15 +149,17 @@ def dyna_q_step(a: Any) -> int:
         return fault
     # Algorithm 1, step 3: eq. 3 on the real transition
     real_updates(a, h)
+    # borrowed (sb3_ertsq.core.borrow): no reference counting of these on every step
+    q, rng, stats = borrowed(a.q), borrowed(a.rng), borrowed(a.stats)
     for k in range(a.cell.shape[0]):
         # step 4: Model(s_t, a_t) <- (s_{t+1}, r_{t+1}, terminal)
         observe(a.model, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
         # steps 5-8: N planning updates from observed states and the actions taken there
-        td_sum = plan(a.q, a.model, h.planning_steps, h.learning_rate, h.gamma, a.rng)
+        td_sum = plan(q, a.model, h.planning_steps, h.learning_rate, h.gamma, rng)
         if not math.isfinite(td_sum):
             return NON_FINITE_PLANNING_UPDATE
-        a.stats[STAT_PLANNING_TD] += td_sum
-        a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
+        stats[STAT_PLANNING_TD] += td_sum
+        stats[STAT_PLANNING_UPDATES] += h.planning_steps
     next_actions(a, h)
     return OK
 

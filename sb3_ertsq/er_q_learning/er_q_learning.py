@@ -25,6 +25,7 @@ from sb3_ertsq.common.kernels import (
 )
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.rng import randint
@@ -112,21 +113,21 @@ def er_q_learning_step(a: Any) -> int:
         return fault
     # eq. 3 on the real transition
     real_updates(a, h)
+    # borrowed (sb3_ertsq.core.borrow): no reference counting of these on every step
+    q, table_points, rng, stats = borrowed(a.q), borrowed(a.table_points), borrowed(a.rng), borrowed(a.stats)
     for k in range(a.cell.shape[0]):
         # store the experience; a full table drops by time or by reward [18]
         slot = table_add(a.table, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])
         if slot >= 0 and reads_points(a.q_representation):
             for d in range(a.state.shape[1]):
-                a.table_points[slot, 0, d] = a.state[k, d]
-                a.table_points[slot, 1, d] = a.next_state[k, d]
+                table_points[slot, 0, d] = a.state[k, d]
+                table_points[slot, 1, d] = a.next_state[k, d]
         # N replayed eq. 3 updates from uniformly drawn stored experiences
-        td_sum = table_replay(
-            a.q_representation, a.q, a.table, a.table_points, h.planning_steps, h.learning_rate, h.gamma, a.rng
-        )
+        td_sum = table_replay(a.q_representation, q, a.table, table_points, h.planning_steps, h.learning_rate, h.gamma, rng)
         if not math.isfinite(td_sum):
             return NON_FINITE_PLANNING_UPDATE
-        a.stats[STAT_PLANNING_TD] += td_sum
-        a.stats[STAT_PLANNING_UPDATES] += h.planning_steps
+        stats[STAT_PLANNING_TD] += td_sum
+        stats[STAT_PLANNING_UPDATES] += h.planning_steps
     next_actions(a, h)
     return OK
 

@@ -279,6 +279,8 @@ class TreeModelAlgorithm(TabularAlgorithm):
             "mu": np.zeros(n_dims),
             "next_point": np.zeros(n_dims),
             "predicted_delta_q": np.zeros(self.n_actions),
+            "predicted_targets": np.zeros(self.n_actions),
+            "predicted_cells": np.zeros(self.n_actions, dtype=np.int64),
         }
 
     # ------------------------------------------------------------------ the record and the step

@@ -25,7 +25,7 @@ from sb3_ertsq.common.kernels import (
     define_step_struct,
     next_actions,
     q_target,
-    q_update,
+    q_update_toward,
     real_updates_tracking,
     step_fault,
 )
@@ -88,11 +88,20 @@ class TreePlanningArrays(structref.StructRefProxy):
       leaf (``planning_counts="cell"``), the total in column 0 and action a's in column 1 + a;
     - derived, never saved (:data:`TRANSIENT_FIELDS`): ``leaf_cache`` (the leaf each recorded state was last found in,
       :func:`recorded_state_leaf`), ``representation`` (discrete(·), :mod:`sb3_ertsq.representation.base`), and
-      scratch vectors ``mu``, ``next_point`` (d,) and ``predicted_delta_q`` (A,).
+      scratch vectors ``mu``, ``next_point`` (d,), ``predicted_delta_q``, ``predicted_targets`` and
+      ``predicted_cells`` (A,) (:func:`predicted_delta_q`).
     """
 
 
-TRANSIENT_FIELDS = ("leaf_cache", "representation", "mu", "next_point", "predicted_delta_q")
+TRANSIENT_FIELDS = (
+    "leaf_cache",
+    "representation",
+    "mu",
+    "next_point",
+    "predicted_delta_q",
+    "predicted_targets",
+    "predicted_cells",
+)
 define_step_struct(
     TreePlanningArrays,
     TreePlanningArraysType,
@@ -169,36 +178,23 @@ def simulated_next_cell(a: Any, row: int, leaf: int, action: int) -> tuple[bool,
     return True, reward, terminal, row_of(a.representation, next_point)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def simulated_update(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -> bool:
-    """Algorithm 4, steps 4-6: predict (μ, r̄) for (i_t, ã), i_{t+1} = i_t + μ (eq. 17), eq. 3 on the cells.
-
-    The planning step is counted for eq. 13 either way (per leaf, and per cell with ``h.counts_per_cell``); when the
-    leaf holds no sample of ã nothing is known to simulate, and no Q-update is made. Returns False when the update
-    would make Q non-finite (it is then not applied).
-    """
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def count_planning_step(a: Any, h: Any, leaf: int, s: int, action: int) -> None:
+    """One more planning update of ã from ``leaf`` (cell ``s``) for eq. 13's C: per leaf, and per cell with
+    ``h.counts_per_cell``."""
     count_planning(borrowed(a.tree.node_int), leaf, action)
     if h.counts_per_cell:
         cell_plan_counts = borrowed(a.cell_plan_counts)
         cell_plan_counts[s, 0] += 1
         cell_plan_counts[s, 1 + action] += 1
-    known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
-    if not known:
-        return True
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def apply_simulated_update(a: Any, h: Any, row: int, s: int, action: int, target: float) -> bool:
+    """Algorithm 4, step 6: eq. 3 on (s, ã) toward ``target`` (r̄ + γ max Q at the predicted cell); ΔQ and the
+    statistics. False when the update would make Q non-finite (it is then not applied)."""
     point = borrowed(a.recorded_states.rows)[row]
-    delta = q_update(
-        a.q_representation,
-        borrowed(a.q),
-        s,
-        point,
-        action,
-        reward,
-        s_next,
-        borrowed(a.next_point),
-        terminal,
-        h.learning_rate,
-        h.gamma,
-    )
+    delta = q_update_toward(a.q_representation, borrowed(a.q), s, point, action, target, h.learning_rate)
     if not math.isfinite(delta):
         return False
     # ΔQ: this update's |δ|; accumulated: the pair was planned, its account starts again from 0
@@ -210,15 +206,45 @@ def simulated_update(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -
 
 
 @nb.njit(cache=True, error_model="numpy")
+def simulated_update(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -> bool:
+    """Algorithm 4, steps 4-6: predict (μ, r̄) for (i_t, ã), i_{t+1} = i_t + μ (eq. 17), eq. 3 on the cells.
+
+    The planning step is counted for eq. 13 either way (per leaf, and per cell with ``h.counts_per_cell``); when the
+    leaf holds no sample of ã nothing is known to simulate, and no Q-update is made. Returns False when the update
+    would make Q non-finite (it is then not applied).
+    """
+    count_planning_step(a, h, leaf, s, action)
+    known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
+    if not known:
+        return True
+    target = q_target(a.q_representation, borrowed(a.q), reward, s_next, borrowed(a.next_point), terminal, h.gamma)
+    return apply_simulated_update(a, h, row, s, action, target)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def simulated_update_predicted(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -> bool:
+    """:func:`simulated_update` for the action that eq. 13 chose from :func:`predicted_delta_q` of this same state:
+    the prediction and target it made then are the update's (nothing they read has changed since), not made again."""
+    count_planning_step(a, h, leaf, s, action)
+    if a.predicted_cells[action] < 0:
+        return True
+    return apply_simulated_update(a, h, row, s, action, a.predicted_targets[action])
+
+
+@nb.njit(cache=True, error_model="numpy")
 def predicted_delta_q(a: Any, h: Any, row: int, leaf: int, s: int) -> np.ndarray:
     """|δ| of eq. 3 for each action as the tree model would simulate it from I_R's state ``row`` now (0 where the
-    leaf holds no sample of the action), in the scratch vector ``a.predicted_delta_q``."""
-    out = a.predicted_delta_q
+    leaf holds no sample of the action), in the scratch vector ``a.predicted_delta_q``; each action's target and
+    s_{t+1} (-1 where nothing is known) in ``a.predicted_targets`` and ``a.predicted_cells``."""
+    out, targets, cells = borrowed(a.predicted_delta_q), borrowed(a.predicted_targets), borrowed(a.predicted_cells)
     point, next_point, q = borrowed(a.recorded_states.rows)[row], borrowed(a.next_point), borrowed(a.q)
     for action in range(out.shape[0]):
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
+        # the target and s_{t+1} kept for the update of the action eq. 13 picks (simulated_update_predicted)
+        cells[action] = s_next
         if known:
             target = q_target(a.q_representation, q, reward, s_next, next_point, terminal, h.gamma)
+            targets[action] = target
             out[action] = abs(target - q_value(a.q_representation, q, s, point, action))
         else:
             out[action] = 0.0
@@ -251,7 +277,9 @@ def planning_update(a: Any, h: Any) -> bool:
     row, leaf, s = draw_recorded_state(a)
     # step 3: the planning action
     action = planning_action(a, h, row, leaf, s)
-    # steps 4-6
+    # steps 4-6 (where eq. 13 predicted every action's update to choose, the chosen one's prediction is kept)
+    if h.planning_action == EQ13_ACTION and h.delta_q == DELTA_Q_PREDICTED:
+        return simulated_update_predicted(a, h, row, leaf, s, action)
     return simulated_update(a, h, row, leaf, s, action)
 
 

@@ -70,6 +70,8 @@ def _plan(conn: Connection, settings: PlannerSettings) -> None:
         "mu": np.zeros(n_dims),
         "next_point": np.zeros(n_dims),
         "predicted_delta_q": np.zeros(q.shape[1]),
+        "predicted_targets": np.zeros(q.shape[1]),
+        "predicted_cells": np.zeros(q.shape[1], dtype=np.int64),
     }
     # load (or compile) the kernel before saying ready, so that start-up is not mistaken for a hang
     work = bind_kernel(pk.planner_work, make_struct(pk.ProcessPlannerArrays, values))
