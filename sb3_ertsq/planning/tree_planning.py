@@ -226,9 +226,9 @@ def simulated_update_predicted(a: Any, h: Any, row: int, leaf: int, s: int, acti
     """:func:`simulated_update` for the action that eq. 13 chose from :func:`predicted_delta_q` of this same state:
     the prediction and target it made then are the update's (nothing they read has changed since), not made again."""
     count_planning_step(a, h, leaf, s, action)
-    if a.predicted_cells[action] < 0:
+    if borrowed(a.predicted_cells)[action] < 0:
         return True
-    return apply_simulated_update(a, h, row, s, action, a.predicted_targets[action])
+    return apply_simulated_update(a, h, row, s, action, borrowed(a.predicted_targets)[action])
 
 
 @nb.njit(cache=True, error_model="numpy")

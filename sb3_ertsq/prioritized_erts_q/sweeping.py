@@ -29,6 +29,7 @@ import numba as nb
 from numba.experimental import structref
 
 from sb3_ertsq.common.kernels import define_step_struct, next_actions, q_target, real_updates_tracking, step_fault
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.structs import StructType
@@ -75,30 +76,38 @@ define_step_struct(
 @nb.njit(cache=True, error_model="numpy")
 def queue_pair(a: Any, key: int, priority: float) -> None:
     heap_push(a.queue, key, priority)
-    a.sweep_stats[SWEEP_PUSHES] += 1
+    borrowed(a.sweep_stats)[SWEEP_PUSHES] += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
 def file_predecessor(a: Any, cell: int, key: int) -> None:
     """(row, action) ``key`` led into ``cell``: keep it among the cell's newest ``predecessors.shape[1]``."""
-    slots = a.predecessors.shape[1]
-    filled = min(a.predecessor_count[cell], slots)
+    predecessors, counts = borrowed(a.predecessors), borrowed(a.predecessor_count)
+    slots = predecessors.shape[1]
+    filled = min(counts[cell], slots)
     for j in range(filled):
-        if a.predecessors[cell, j] == key:
+        if predecessors[cell, j] == key:
             return
-    a.predecessors[cell, a.predecessor_count[cell] % slots] = key
-    a.predecessor_count[cell] += 1
+    predecessors[cell, counts[cell] % slots] = key
+    counts[cell] += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
 def queue_predecessors(a: Any, h: Any, s: int) -> None:
     """Queue the filed predecessors of cell ``s`` that the tree still predicts to lead into s, by the size of the
     update the prediction would make now (when above θ)."""
-    n_actions = a.q.shape[1]
+    # borrowed (sb3_ertsq.core.borrow): read for every filed predecessor of every swept cell
+    q, rows, next_point, predecessors = (
+        borrowed(a.q),
+        borrowed(a.recorded_states.rows),
+        borrowed(a.next_point),
+        borrowed(a.predecessors),
+    )
+    n_actions = q.shape[1]
     n_rows = a.recorded_states.meta[STORED_STATES]
-    filled = min(a.predecessor_count[s], a.predecessors.shape[1])
+    filled = min(a.predecessor_count[s], predecessors.shape[1])
     for j in range(filled):
-        key = a.predecessors[s, j]
+        key = predecessors[s, j]
         row, action = key // n_actions, key % n_actions
         if row >= n_rows:
             continue
@@ -106,10 +115,10 @@ def queue_predecessors(a: Any, h: Any, s: int) -> None:
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
         if not known or s_next != s:
             continue
-        point = a.recorded_states.rows[row]
+        point = rows[row]
         s_row = row_of(a.representation, point)
-        target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)
-        priority = abs(target - q_value(a.q_representation, a.q, s_row, point, action))
+        target = q_target(a.q_representation, q, reward, s_next, next_point, terminal, h.gamma)
+        priority = abs(target - q_value(a.q_representation, q, s_row, point, action))
         if priority > h.priority_threshold:
             queue_pair(a, key, priority)
 
