@@ -24,13 +24,19 @@ from sb3_ertsq.experiment.provenance import machine
 from sb3_ertsq.experiment.report import update_section
 
 ROOT = Path(__file__).resolve().parents[1]
-# (class, env id, YAML file, timed steps)
-CASES = (
-    ("QLearning", "MountainCarEnv-v0", "qlearning", 300_000),
-    ("ERQLearning", "MountainCarEnv-v0", "erqlearning", 200_000),
-    ("DynaQ", "MazeEnv-v0", "dynaq", 200_000),
-    ("TreeDynaQ", "MountainCarEnv-v0", "treedynaq", 200_000),
-    ("ERTSQ", "MazeEnv-v0", "ertsq", 200_000),
+# (class, env id, YAML file, timed steps): every algorithm on both of the paper's envs, about a second each before
+# chunked learning
+CASES = tuple(
+    (cls_name, env_id, yaml_name, steps)
+    for cls_name, yaml_name, steps in (
+        ("QLearning", "qlearning", 500_000),
+        ("ERQLearning", "erqlearning", 300_000),
+        ("DynaQ", "dynaq", 300_000),
+        ("TreeDynaQ", "treedynaq", 200_000),
+        ("ERTSQ", "ertsq", 100_000),
+        ("PrioritizedERTSQ", "prioritizedertsq", 100_000),
+    )
+    for env_id in ("MountainCarEnv-v0", "MazeEnv-v0")
 )
 PROBE = """
 import json, sys, time, yaml
@@ -102,14 +108,15 @@ def main(argv: list[str] | None = None) -> int:
                     # the order of the two commits alternates with the round
                     for label in ("base", "head") if round_index % 2 == 0 else ("head", "base"):
                         rate = probe(trees[label], case, Path(scratch) / f"cache-{label}")
-                        rates.setdefault((label, case[0]), []).append(rate)
+                        rates.setdefault((label, case[0], case[1]), []).append(rate)
                         print(f"round {round_index + 1}: {label} {case[0]} on {case[1]}: {rate:,.0f} steps/s", flush=True)
         finally:
             for tree in trees.values():
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
     lines = [f"| case | {args.base} (median steps/s) | {args.head} (median steps/s) | ratio |", "|---|---|---|---|"]
     for cls_name, env_id, _, _ in CASES:
-        base, head = statistics.median(rates[("base", cls_name)]), statistics.median(rates[("head", cls_name)])
+        base = statistics.median(rates[("base", cls_name, env_id)])
+        head = statistics.median(rates[("head", cls_name, env_id)])
         lines.append(f"| `{cls_name}.learn()` on `{env_id}` | {base:,.0f} | {head:,.0f} | {head / base:.2f}x |")
     table = "\n".join(lines)
     print("\n" + table)

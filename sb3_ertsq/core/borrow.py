@@ -1,12 +1,12 @@
-"""Borrowed arrays: a view of an array that numba does not reference-count, for the loops of chunked learning.
+"""Borrowed arrays: a view of an array that numba does not reference-count, for the compiled hot loops.
 
 Numba counts the references of every array a compiled function holds, with an atomic increment and decrement of its
 memory record (``NRT_incref`` / ``NRT_decref``) around each view taken and each variable an inlined function binds.
 Its pruning pass removes the pairs only where no other decrement lies between them; in a loop whose body takes views
-(a copy's state, its generator) and calls kernels, none is removed. In ``learn_chunk`` that was about a third of
+(a copy's state, its generator) and calls kernels, few are removed. In ``learn_chunk`` that was about a third of
 QLearning's time per step: ~17 atomic operations for the env step alone, measured by counting them under gdb.
 
-:func:`borrowed` returns the same array (data, shape, strides) without its memory record; numba skips counting for
+``borrowed(array)`` returns the same array (data, shape, strides) without its memory record; numba skips counting for
 such an array (a null check), and every view of it is borrowed too. It is safe only while the original stays alive
 and unmoved: use it on arrays a function's arguments hold, inside that function, and never store or return the
 result.
