@@ -4,8 +4,9 @@ Step by step, ``learn()`` steps the env, enters the algorithm's compiled step an
 step, in Python (``TabularAlgorithm._learn_step_by_step``, what a callback without a declared period gets); chunked,
 it runs the steps up to the next episode end (or callback due) in one compiled call (:mod:`sb3_ertsq.common.chunks`).
 The limit is one compiled loop over the same two kernels and the same arrays for the whole budget:
-:func:`~sb3_ertsq.vec_env.native_kernels.vec_step` (the native env, Monitor's episode statistics and the auto-reset)
-then the step kernel, with no callback, no info dicts, no episode bookkeeping in Python, no schedule refresh.
+:func:`~sb3_ertsq.vec_env.native_kernels.step_copies` (the native env, Monitor's episode statistics and the
+auto-reset, on workspaces cut up once and borrowed, as in ``learn_chunk``) then the step kernel, with no callback,
+no info dicts, no episode bookkeeping in Python, no schedule refresh.
 
 For each algorithm at the paper's settings on MazeEnv-v0 and MountainCarEnv-v0: three models from one seed, each
 warmed up by ``learn(--warmup)`` (compiling everything), then timed over ``--steps`` more steps: ``learn()`` step by
@@ -28,11 +29,12 @@ import numba as nb
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.experiment import ALGORITHMS, paper_hyperparams
 from sb3_ertsq.experiment.provenance import git_commit, machine
 from sb3_ertsq.experiment.report import update_section
 from sb3_ertsq.representation.discretize import CELL_KEY, STATE_KEY
-from sb3_ertsq.vec_env.native_kernels import vec_step
+from sb3_ertsq.vec_env.native_kernels import step_copies, workspace_views
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "docs" / "benchmarks.md"
@@ -50,9 +52,12 @@ class EveryStep(BaseCallback):
 def compiled_loop(kernel: Any, struct: Any, actions: Any, ints: Any, floats: Any, flags: Any, n_steps: int) -> tuple[int, int]:
     """``n_steps`` of (env step, algorithm step) in one compiled call: (steps taken, episodes ended); stops at a
     step the kernel refuses."""
+    # the env's workspaces cut up once, borrowed, as learn_chunk does (sb3_ertsq.core.borrow)
+    views = workspace_views(borrowed(ints), borrowed(floats))
+    actions, flags = borrowed(actions), borrowed(flags)
     episodes = 0
     for step in range(n_steps):
-        episodes += vec_step(actions, ints, floats, flags)
+        episodes += step_copies(actions, flags, ints[0], ints[1], views)
         if kernel(struct) != 0:
             return step + 1, episodes
     return n_steps, episodes
@@ -165,7 +170,8 @@ def main() -> None:
         f"env copy, {args.steps:,} steps after {args.warmup:,} warm-up steps on each of three twin models: `learn()` "
         "step by step (a callback without a declared period, called on every step: the loop before chunked learning), "
         "`learn()` chunked (no callback, no logging: the steps up to each episode end in one compiled call), and one "
-        "compiled loop over the same env step (`vec_step`: the native env with Monitor's statistics and the auto-reset) "
+        "compiled loop over the same env step (`step_copies`: the native env with Monitor's statistics and the auto-reset, "
+        "its workspaces borrowed as in chunked learning) "
         f"and the same step kernel for the whole budget; medians of {args.repeats} interleaved timings. The last column "
         "is what is left to Python in chunked learning (the episode ends' bookkeeping, the chunk calls), not learning."
     )
