@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds")
     parser.add_argument("--output", type=Path, default=None, help="also write the table as a section of this page")
     args = parser.parse_args(argv)
-    rates: dict[tuple[str, str], list[float]] = {}
+    rates: dict[tuple[str, str, str], list[float]] = {}
     with tempfile.TemporaryDirectory(prefix="sb3_ertsq-compare-") as scratch:
         trees = {
             label: checkout(commit, Path(scratch) / label) for label, commit in (("base", args.base), ("head", args.head))
