@@ -1,15 +1,23 @@
-"""Borrowed arrays (sb3_ertsq.core.borrow): the same data without numba's reference counting, and every write kept."""
+"""Borrowed arrays and structs (sb3_ertsq.core.borrow): the same data without numba's reference counting, and every
+write kept."""
 
 from __future__ import annotations
 
+import pickle
+
 import numba as nb
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from numba.core.extending import overload
+from numba.core import types
+from numba.core.errors import NumbaError
+from numba.core.extending import intrinsic, overload
+from numba.experimental import structref
 
-from sb3_ertsq.core.borrow import borrowed
+from sb3_ertsq.core.borrow import BorrowedStruct, borrowed, borrowed_struct_type
+from sb3_ertsq.core.structs import StructType, define_struct, make_struct
 
 
 @nb.njit
@@ -90,3 +98,132 @@ def test_views_of_borrowed_arrays_handed_to_kernels_read_and_write_the_arrays():
     states, rewards = np.arange(12.0).reshape(6, 2), np.zeros(6)
     assert _loop_of_views(states, rewards, 12) == 2 * states[:, 1].sum()
     assert states[:, 0].tolist() == [2.0 * k + 2.0 for k in range(6)] and rewards.tolist() == [2.0] * 6
+
+
+# -- borrowed structs -----------------------------------------------------------------------------------------------
+
+
+@structref.register
+class _InnerType(StructType):
+    pass
+
+
+class _Inner(structref.StructRefProxy):
+    pass
+
+
+define_struct(_Inner, _InnerType, ("x",))
+
+
+@structref.register
+class _OuterType(StructType):
+    pass
+
+
+class _Outer(structref.StructRefProxy):
+    pass
+
+
+define_struct(_Outer, _OuterType, ("q", "inner", "counts"))
+
+
+def _outer(n=4):
+    inner = make_struct(_Inner, {"x": np.zeros(n)})
+    return make_struct(_Outer, {"q": np.zeros((n, 2)), "inner": inner, "counts": np.zeros(n, dtype=np.int64)})
+
+
+@intrinsic
+def _has_memory_record(typingctx, array):
+    # whether numba counts the references of this array value: its memory record is not null
+    def codegen(context, builder, signature, args):
+        meminfo = context.make_array(array)(context, builder, value=args[0]).meminfo
+        return builder.icmp_unsigned(
+            "!=", builder.ptrtoint(meminfo, context.get_value_type(types.intp)), context.get_constant(types.intp, 0)
+        )
+
+    return types.boolean(array), codegen
+
+
+@nb.njit
+def _records(a):
+    b = borrowed(a)
+    return _has_memory_record(a.q), _has_memory_record(b.q), _has_memory_record(b.inner.x), _has_memory_record(a.inner.x)
+
+
+@nb.njit
+def _learn(b, k, value):
+    # a kernel that a borrowed struct is handed to, not inlined: it reads and writes the fields, nested ones too
+    b.q[k, 0] += value
+    b.inner.x[k] += b.q[k, 0]
+    b.counts[k] += 1
+    return b.q.shape[0]
+
+
+@nb.njit
+def _loop(a, n):
+    a = borrowed(a)
+    rows = 0
+    for step in range(n):
+        rows += _learn(a, step % a.q.shape[0], 1.0)
+    return rows
+
+
+@nb.njit
+def _contents(a):
+    return a.q.copy(), a.inner.x.copy(), a.counts.copy()
+
+
+@nb.njit
+def _write_field(a):
+    b = borrowed(a)
+    b.counts = np.zeros(3, dtype=np.int64)
+
+
+def _kind(struct):
+    raise NotImplementedError
+
+
+@overload(_kind)
+def _kind_impl(struct):
+    # dispatch on the StructRef's type class, as the representation seam's overloads do
+    if isinstance(struct, _InnerType):
+        return lambda struct: 1
+    if isinstance(struct, _OuterType):
+        return lambda struct: 2
+    return None
+
+
+@nb.njit
+def _kinds(a):
+    b = borrowed(a)
+    return _kind(a), _kind(b), _kind(b.inner)
+
+
+def test_the_fields_of_a_borrowed_struct_are_borrowed_arrays():
+    a = _outer()
+    # the StructRef's own field is counted; the borrowed struct's fields, nested ones too, are not
+    assert _records(a) == (True, False, False, True)
+
+
+def test_a_borrowed_struct_handed_to_kernels_reads_and_writes_the_structs_arrays():
+    a = _outer(4)
+    assert _loop(a, 10) == 40
+    q, x, counts = _contents(a)
+    assert counts.tolist() == [3, 3, 2, 2]
+    assert q[:, 0].tolist() == [3.0, 3.0, 2.0, 2.0] and q[:, 1].tolist() == [0.0] * 4
+    assert x.tolist() == [6.0, 6.0, 3.0, 3.0]  # 1 + 2 + 3 and 1 + 2
+
+
+def test_a_borrowed_struct_type_is_its_structs_type_class_and_pickles():
+    struct_type = nb.typeof(_outer())
+    borrowed_type = borrowed_struct_type(struct_type)
+    assert isinstance(borrowed_type, BorrowedStruct) and isinstance(borrowed_type, _OuterType)
+    assert borrowed_type != struct_type and borrowed_struct_type(borrowed_type) is borrowed_type
+    # numba's cache index pickles the types of the signatures it holds
+    assert pickle.loads(pickle.dumps(borrowed_type)) is borrowed_type
+    assert _kinds(_outer()) == (2, 2, 1)
+
+
+def test_writing_a_field_of_a_borrowed_struct_is_refused():
+    with pytest.raises(NumbaError, match="'counts' of a borrowed struct is read-only"):
+        _write_field(_outer())

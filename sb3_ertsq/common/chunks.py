@@ -87,9 +87,9 @@ def learn_chunk(
     every ``quiet_dumps`` episodes (``episodes`` ended before the chunk): all it does, restart the mean real TD error
     (``TabularAlgorithm.dump_logs``), is done here, on the step where the dump falls.
     """
-    # the env's arrays borrowed (sb3_ertsq.core.borrow): counting the references of each view on every step of the
-    # loop cost more than the env step itself
-    actions, flags, ended = borrowed(actions), borrowed(flags), borrowed(ended)
+    # the env's arrays and the algorithm's struct borrowed (sb3_ertsq.core.borrow): counting the references of each
+    # view on every step of the loop cost more than the env step itself
+    a, actions, flags, ended = borrowed(a), borrowed(actions), borrowed(flags), borrowed(ended)
     views = workspace_views(borrowed(ints), borrowed(floats))
     done_length, done_ret = views[4], views[11]
     kind, max_steps = ints[0], ints[1]

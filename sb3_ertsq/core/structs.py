@@ -32,6 +32,8 @@ from numba.core import types
 from numba.core.extending import overload
 from numba.experimental import structref
 
+from sb3_ertsq.core.borrow import declare_borrowable
+
 
 class StructType(types.StructRef):
     """Base of the package's StructRef types: fields typed by their values (literal types dropped)."""
@@ -48,6 +50,7 @@ def define_struct(proxy: type[structref.StructRefProxy], typeclass: type, fields
     if len(set(fields)) != len(fields):
         raise ValueError(f"duplicate fields in {fields}")
     structref.define_proxy(proxy, typeclass, list(fields))
+    declare_borrowable(typeclass)
     proxy.fields = fields  # type: ignore[attr-defined]
     proxy.typeclass = typeclass  # type: ignore[attr-defined]
     proxy.constructor = _constructor(proxy)  # type: ignore[attr-defined]

@@ -118,8 +118,11 @@ def plan(q: np.ndarray, model: Any, n_updates: int, learning_rate: float, gamma:
 
 @overload(observe, inline="always")
 def _observe(model: Any, s: Any, a: Any, s_next: Any, reward: Any, terminal: Any) -> Any:
-    update = {DynaModelArraysType: model_update, SampleModelArraysType: sample_model_update}.get(type(model))
-    if update is None:
+    if isinstance(model, DynaModelArraysType):
+        update = model_update
+    elif isinstance(model, SampleModelArraysType):
+        update = sample_model_update
+    else:
         return None
 
     def impl(model: Any, s: Any, a: Any, s_next: Any, reward: Any, terminal: Any) -> Any:
@@ -130,8 +133,11 @@ def _observe(model: Any, s: Any, a: Any, s_next: Any, reward: Any, terminal: Any
 
 @overload(plan, inline="always")
 def _plan(q: Any, model: Any, n_updates: Any, learning_rate: Any, gamma: Any, rng: Any) -> Any:
-    planner = {DynaModelArraysType: model_plan, SampleModelArraysType: sample_model_plan}.get(type(model))
-    if planner is None:
+    if isinstance(model, DynaModelArraysType):
+        planner = model_plan
+    elif isinstance(model, SampleModelArraysType):
+        planner = sample_model_plan
+    else:
         return None
 
     def impl(q: Any, model: Any, n_updates: Any, learning_rate: Any, gamma: Any, rng: Any) -> Any:
@@ -143,6 +149,7 @@ def _plan(q: Any, model: Any, n_updates: Any, learning_rate: Any, gamma: Any, rn
 @nb.njit(cache=True, error_model="numpy")
 def dyna_q_step(a: Any) -> int:
     """One real step of Dyna-Q (Algorithm 1) over ``a`` (:class:`DynaQArrays`); returns a fault code or 0."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     fault = step_fault(a, h)
     if fault:

@@ -107,6 +107,7 @@ def table_replay(
 @nb.njit(cache=True, error_model="numpy")
 def er_q_learning_step(a: Any) -> int:
     """One real step of Q-learning with experience replay over ``a`` (:class:`ERQLearningArrays`); a fault code or 0."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     fault = step_fault(a, h)
     if fault:

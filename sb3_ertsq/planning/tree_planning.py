@@ -286,6 +286,7 @@ def planning_update(a: Any, h: Any) -> bool:
 @nb.njit(cache=True, error_model="numpy")
 def tree_planning_step(a: Any) -> int:
     """One real step of ERTS-Q or tree-based Dyna-Q over a :class:`TreePlanningArrays`; a fault code or 0."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     fault = step_fault(a, h)
     if fault:

@@ -142,6 +142,7 @@ def sweep_update(a: Any, h: Any) -> bool:
 @nb.njit(cache=True, error_model="numpy")
 def prioritized_step(a: Any) -> int:
     """One real step of PrioritizedERTSQ over a :class:`PrioritizedPlanningArrays`; a fault code or 0."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     fault = step_fault(a, h)
     if fault:

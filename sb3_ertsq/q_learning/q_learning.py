@@ -13,6 +13,7 @@ from sb3_ertsq.common.chunks import chunk_step
 from sb3_ertsq.common.kernels import TABLE_FIELDS, define_step_struct, next_actions, real_updates, step_fault
 from sb3_ertsq.common.policies import TabularPolicy
 from sb3_ertsq.common.schedules import Schedule
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import OK
 from sb3_ertsq.core.records import record_dtype
 from sb3_ertsq.core.structs import StructType
@@ -37,6 +38,7 @@ define_step_struct(QLearningArrays, QLearningArraysType, ())
 @nb.njit(cache=True, error_model="numpy")
 def q_learning_step(a: Any) -> int:
     """One real step of Q-learning over ``a`` (:class:`QLearningArrays`); returns a fault code or 0."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     fault = step_fault(a, h)
     if fault:

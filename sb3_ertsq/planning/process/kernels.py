@@ -30,6 +30,7 @@ import numba as nb
 from numba.experimental import structref
 
 from sb3_ertsq.common.kernels import define_step_struct, next_actions, real_updates_tracking, step_fault
+from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import NON_FINITE_PLANNING_UPDATE, OK
 from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.planning.tree_planning import DELTA_Q_ACCUMULATED, TRANSIENT_FIELDS, learn_transition, planning_update
@@ -100,6 +101,7 @@ def learner_step(a: Any) -> int:
     Returns a fault code (nothing done), BLOCKED (nothing done: the rate limiter or a full ring), or — having handed
     the transitions over — OK after advancing i_t and choosing the next actions (async), else HANDED_OVER (lockstep).
     """
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     fault = step_fault(a, h)
     if fault:
@@ -133,6 +135,7 @@ def learner_step(a: Any) -> int:
 @nb.njit(cache=True, error_model="numpy")
 def learner_act(a: Any) -> int:
     """lockstep, once the planner is done with the step: i_t <- the next observation, and ε-greedy actions for it."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     next_actions(a, a.hyperparameters[0])
     return OK
 
@@ -141,6 +144,7 @@ def learner_act(a: Any) -> int:
 def planner_work(a: Any) -> int:
     """The planner's part: steps 4 and 7 for every transition handed over, then up to ``MAX_UPDATES_PER_CALL`` of the
     planning updates owed (T per consumed transition). Returns OK, or NON_FINITE_PLANNING_UPDATE (not applied)."""
+    a = borrowed(a)  # nothing below counts references (sb3_ertsq.core.borrow)
     h = a.hyperparameters[0]
     capacity = a.ring_actions.shape[0]
     consumed = a.counters[CONSUMED]
