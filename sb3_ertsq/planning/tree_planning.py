@@ -133,7 +133,7 @@ def learn_model(a: Any) -> None:
         learn_transition(a, a.state[k], a.actions[k], a.next_state[k], a.rewards[k], a.terminated[k])
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def recorded_state_leaf(a: Any, row: int) -> int:
     """The leaf holding I_R's state ``row``, found from the leaf it was in last time.
 
@@ -148,7 +148,7 @@ def recorded_state_leaf(a: Any, row: int) -> int:
     return leaf
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def draw_recorded_state(a: Any) -> tuple[int, int, int]:
     """Algorithm 4, step 2: a state i_t drawn uniformly from I_R, as (row, its leaf, s_t = discrete(i_t))."""
     row = state_memory_draw(a.recorded_states, a.rng)
@@ -156,7 +156,7 @@ def draw_recorded_state(a: Any) -> tuple[int, int, int]:
     return row, leaf, row_of(a.representation, borrowed(a.recorded_states.rows)[row])
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def simulated_next_cell(a: Any, row: int, leaf: int, action: int) -> tuple[bool, float, bool, int]:
     """(known, r̄, terminal, s_{t+1}) that the tree model predicts for I_R's state ``row`` in ``leaf`` and
     ``action``: i_{t+1} = i_t + μ (eq. 17), kept inside the state space; s_{t+1} is -1 when nothing is known."""
