@@ -210,7 +210,7 @@ MUTANTS = (
     Mutant(
         "tree-no-q-update",
         "sb3_ertsq/planning/tree_planning.py",
-        "    delta = q_update_toward(a.q_representation, borrowed(a.q), s, point, action, target, h.learning_rate)",
+        "    delta = q_update_toward(a.q_representation, a.q, s, point, action, target, h.learning_rate)",
         "    delta = 0.0",
         "a planning step makes no Q update",
     ),
@@ -225,7 +225,7 @@ MUTANTS = (
     Mutant(
         "no-planning-counts",
         "sb3_ertsq/planning/tree_planning.py",
-        "    count_planning(borrowed(a.tree.node_int), leaf, action)",
+        "    count_planning(a.tree.node_int, leaf, action)",
         "    pass",
         "C_Node(i) and C_Node(i,a) of eq. 13 never counted",
     ),
@@ -284,15 +284,15 @@ MUTANTS = (
     Mutant(
         "accumulated-delta-q-never-reset",
         "sb3_ertsq/planning/tree_planning.py",
-        "    borrowed(a.delta_q)[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)",
-        "    borrowed(a.delta_q)[s, action] = abs(delta)",
+        "    a.delta_q[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)",
+        "    a.delta_q[s, action] = abs(delta)",
         "delta_q='accumulated' is not reset when the pair is planned",
     ),
     Mutant(
         "predicted-delta-q-ignored",
         "sb3_ertsq/planning/tree_planning.py",
-        "    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else borrowed(a.delta_q)[s]",
-        "    delta_q = borrowed(a.delta_q)[s]",
+        "    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else a.delta_q[s]",
+        "    delta_q = a.delta_q[s]",
         "delta_q='predicted' reads the stored ΔQ",
     ),
     Mutant(
@@ -371,8 +371,7 @@ MUTANTS = (
     Mutant(
         "row-of-always-zero",
         "sb3_ertsq/representation/uniform_grid.py",
-        "        return cell_of(point, borrowed(representation.low), borrowed(representation.high), "
-        "borrowed(representation.bins))",
+        "        return cell_of(point, representation.low, representation.high, representation.bins)",
         "        return 0",
         "the grid's compiled row_of puts every simulated state in cell 0",
     ),

@@ -17,7 +17,6 @@ import numpy as np
 from numba.experimental import structref
 
 from sb3_ertsq.common.traces import decay_traces, traced_update
-from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.faults import (
     DESCRIPTIONS,
     MAX_MAGNITUDE,
@@ -180,9 +179,8 @@ def step_fault(a: Any, h: Any) -> int:
     would overflow the models' statistics), or an eq. 3 update that would not be finite; OK (0) when the step may be
     learnt.
     """
-    # borrowed (sb3_ertsq.core.borrow): the reference counts of these arrays cost as much as the checks
-    rewards, next_state, reset_state = borrowed(a.rewards), borrowed(a.next_state), borrowed(a.reset_state)
-    q, state = borrowed(a.q), borrowed(a.state)
+    rewards, next_state, reset_state = a.rewards, a.next_state, a.reset_state
+    q, state = a.q, a.state
     for k in range(rewards.shape[0]):
         if not math.isfinite(rewards[k]):
             return NON_FINITE_REWARD
@@ -234,13 +232,13 @@ def real_update(a: Any, h: Any, k: int) -> float:
     """eq. 3 on env copy k's real transition (i_t, a_t, r_{t+1}, i_{t+1}); returns δ."""
     return q_update(
         a.q_representation,
-        borrowed(a.q),
+        a.q,
         a.cell[k],
-        borrowed(a.state)[k],
+        a.state[k],
         a.actions[k],
         a.rewards[k],
         a.next_cell[k],
-        borrowed(a.next_state)[k],
+        a.next_state[k],
         a.terminated[k],
         h.learning_rate,
         h.gamma,
@@ -250,7 +248,7 @@ def real_update(a: Any, h: Any, k: int) -> float:
 @nb.njit(cache=True, error_model="numpy")
 def real_updates(a: Any, h: Any) -> None:
     """Algorithm 2, step 6: eq. 3 on the real transition of every env copy (Watkins's Q(λ) with ``trace_decay``)."""
-    stats = borrowed(a.stats)
+    stats = a.stats
     for k in range(a.cell.shape[0]):
         delta = abs(traced_update(a, h, k) if h.trace_decay > 0.0 else real_update(a, h, k))
         stats[STAT_REAL_TD] += delta
@@ -261,7 +259,7 @@ def real_updates(a: Any, h: Any) -> None:
 def real_updates_tracking(a: Any, h: Any, accumulate: bool) -> None:
     """:func:`real_updates`, also keeping |δ| of the latest update of each pair in ``a.delta_q`` (ΔQ of eq. 13), or
     adding it to what the pair has gathered since it was last planned (``accumulate``)."""
-    stats, delta_q = borrowed(a.stats), borrowed(a.delta_q)
+    stats, delta_q = a.stats, a.delta_q
     for k in range(a.cell.shape[0]):
         delta = abs(traced_update(a, h, k) if h.trace_decay > 0.0 else real_update(a, h, k))
         if accumulate:
@@ -277,7 +275,7 @@ def advance(a: Any) -> None:
     """i_t <- the observation to act from next (i_{t+1}, or the reset observation after an episode end)."""
     # element by element: an array-to-slice copy (``a.state[:] = ...``) makes numba compile its shape-mismatch
     # message, seconds of every cold start (docs/benchmarks.md, cold start)
-    cell, state, reset_state = borrowed(a.cell), borrowed(a.state), borrowed(a.reset_state)
+    cell, state, reset_state = a.cell, a.state, a.reset_state
     for k in range(cell.shape[0]):
         cell[k] = a.reset_cell[k]
         for d in range(state.shape[1]):
@@ -289,7 +287,7 @@ def next_actions(a: Any, h: Any) -> None:
     """The end of every step: i_t <- the observation to act from next, then ε-greedy actions for it (Algorithm 2,
     step 2)."""
     advance(a)
-    q, cell, state, rng, actions = borrowed(a.q), borrowed(a.cell), borrowed(a.state), borrowed(a.rng), borrowed(a.actions)
+    q, cell, state, rng, actions = a.q, a.cell, a.state, a.rng, a.actions
     epsilon_greedy(a.q_representation, q, cell, state, h.exploration_rate, rng, actions)
     if h.trace_decay > 0.0:
         decay_traces(a, h)

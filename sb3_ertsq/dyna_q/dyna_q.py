@@ -156,8 +156,7 @@ def dyna_q_step(a: Any) -> int:
         return fault
     # Algorithm 1, step 3: eq. 3 on the real transition
     real_updates(a, h)
-    # borrowed (sb3_ertsq.core.borrow): no reference counting of these on every step
-    q, rng, stats = borrowed(a.q), borrowed(a.rng), borrowed(a.stats)
+    q, rng, stats = a.q, a.rng, a.stats
     for k in range(a.cell.shape[0]):
         # step 4: Model(s_t, a_t) <- (s_{t+1}, r_{t+1}, terminal)
         observe(a.model, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])

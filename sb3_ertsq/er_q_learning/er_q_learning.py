@@ -114,8 +114,7 @@ def er_q_learning_step(a: Any) -> int:
         return fault
     # eq. 3 on the real transition
     real_updates(a, h)
-    # borrowed (sb3_ertsq.core.borrow): no reference counting of these on every step
-    q, table_points, rng, stats = borrowed(a.q), borrowed(a.table_points), borrowed(a.rng), borrowed(a.stats)
+    q, table_points, rng, stats = a.q, a.table_points, a.rng, a.stats
     for k in range(a.cell.shape[0]):
         # store the experience; a full table drops by time or by reward [18]
         slot = table_add(a.table, a.cell[k], a.actions[k], a.next_cell[k], a.rewards[k], a.terminated[k])

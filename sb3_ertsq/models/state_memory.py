@@ -27,7 +27,6 @@ import numba as nb
 import numpy as np
 from numba.experimental import structref
 
-from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.rng import RNG_STATE_SIZE, randint
 from sb3_ertsq.core.structs import StructType, define_struct
 from sb3_ertsq.core.validation import check_int, check_vector
@@ -147,7 +146,7 @@ def state_memory_record(memory: Any, state: np.ndarray, rng: np.ndarray) -> int:
 @nb.njit(cache=True, error_model="numpy")
 def state_memory_draw(memory: Any, rng: np.ndarray) -> int:
     """Algorithm 4 step 2: a uniformly drawn row of I_R, or -1 when it is empty."""
-    size = borrowed(memory.meta)[SIZE]  # (sb3_ertsq.core.borrow: once per planning update)
+    size = memory.meta[SIZE]
     if size == 0:
         return -1
     return randint(rng, size)

@@ -141,9 +141,9 @@ def recorded_state_leaf(a: Any, row: int) -> int:
     exactly :func:`~sb3_ertsq.models.tree.kernels.tree_lookup`'s answer — usually in zero steps instead of the tree's
     depth.
     """
-    leaf_cache = borrowed(a.leaf_cache)
-    point = borrowed(a.recorded_states.rows)[row]
-    leaf = descend(borrowed(a.tree.node_int), borrowed(a.tree.node_float), leaf_cache[row], point)
+    leaf_cache = a.leaf_cache
+    point = a.recorded_states.rows[row]
+    leaf = descend(a.tree.node_int, a.tree.node_float, leaf_cache[row], point)
     leaf_cache[row] = leaf
     return leaf
 
@@ -153,25 +153,16 @@ def draw_recorded_state(a: Any) -> tuple[int, int, int]:
     """Algorithm 4, step 2: a state i_t drawn uniformly from I_R, as (row, its leaf, s_t = discrete(i_t))."""
     row = state_memory_draw(a.recorded_states, a.rng)
     leaf = recorded_state_leaf(a, row)
-    return row, leaf, row_of(a.representation, borrowed(a.recorded_states.rows)[row])
+    return row, leaf, row_of(a.representation, a.recorded_states.rows[row])
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def simulated_next_cell(a: Any, row: int, leaf: int, action: int) -> tuple[bool, float, bool, int]:
     """(known, r̄, terminal, s_{t+1}) that the tree model predicts for I_R's state ``row`` in ``leaf`` and
     ``action``: i_{t+1} = i_t + μ (eq. 17), kept inside the state space; s_{t+1} is -1 when nothing is known."""
-    # every array borrowed (sb3_ertsq.core.borrow): A + 1 of these per planning update, each counting the references
-    # of the seven arrays it reads cost more than the prediction itself
-    next_point = borrowed(a.next_point)
+    next_point = a.next_point
     known, reward, terminal = predict_next(
-        borrowed(a.tree.leaf_stats),
-        borrowed(a.tree.params),
-        borrowed(a.tree.node_float),
-        leaf,
-        action,
-        borrowed(a.recorded_states.rows)[row],
-        borrowed(a.mu),
-        next_point,
+        a.tree.leaf_stats, a.tree.params, a.tree.node_float, leaf, action, a.recorded_states.rows[row], a.mu, next_point
     )
     if not known:
         return False, 0.0, False, -1
@@ -182,9 +173,9 @@ def simulated_next_cell(a: Any, row: int, leaf: int, action: int) -> tuple[bool,
 def count_planning_step(a: Any, h: Any, leaf: int, s: int, action: int) -> None:
     """One more planning update of ã from ``leaf`` (cell ``s``) for eq. 13's C: per leaf, and per cell with
     ``h.counts_per_cell``."""
-    count_planning(borrowed(a.tree.node_int), leaf, action)
+    count_planning(a.tree.node_int, leaf, action)
     if h.counts_per_cell:
-        cell_plan_counts = borrowed(a.cell_plan_counts)
+        cell_plan_counts = a.cell_plan_counts
         cell_plan_counts[s, 0] += 1
         cell_plan_counts[s, 1 + action] += 1
 
@@ -193,13 +184,13 @@ def count_planning_step(a: Any, h: Any, leaf: int, s: int, action: int) -> None:
 def apply_simulated_update(a: Any, h: Any, row: int, s: int, action: int, target: float) -> bool:
     """Algorithm 4, step 6: eq. 3 on (s, ã) toward ``target`` (r̄ + γ max Q at the predicted cell); ΔQ and the
     statistics. False when the update would make Q non-finite (it is then not applied)."""
-    point = borrowed(a.recorded_states.rows)[row]
-    delta = q_update_toward(a.q_representation, borrowed(a.q), s, point, action, target, h.learning_rate)
+    point = a.recorded_states.rows[row]
+    delta = q_update_toward(a.q_representation, a.q, s, point, action, target, h.learning_rate)
     if not math.isfinite(delta):
         return False
     # ΔQ: this update's |δ|; accumulated: the pair was planned, its account starts again from 0
-    borrowed(a.delta_q)[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)
-    stats = borrowed(a.stats)
+    a.delta_q[s, action] = 0.0 if h.delta_q == DELTA_Q_ACCUMULATED else abs(delta)
+    stats = a.stats
     stats[STAT_PLANNING_TD] += abs(delta)
     stats[STAT_PLANNING_UPDATES] += 1.0
     return True
@@ -217,7 +208,7 @@ def simulated_update(a: Any, h: Any, row: int, leaf: int, s: int, action: int) -
     known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
     if not known:
         return True
-    target = q_target(a.q_representation, borrowed(a.q), reward, s_next, borrowed(a.next_point), terminal, h.gamma)
+    target = q_target(a.q_representation, a.q, reward, s_next, a.next_point, terminal, h.gamma)
     return apply_simulated_update(a, h, row, s, action, target)
 
 
@@ -226,9 +217,9 @@ def simulated_update_predicted(a: Any, h: Any, row: int, leaf: int, s: int, acti
     """:func:`simulated_update` for the action that eq. 13 chose from :func:`predicted_delta_q` of this same state:
     the prediction and target it made then are the update's (nothing they read has changed since), not made again."""
     count_planning_step(a, h, leaf, s, action)
-    if borrowed(a.predicted_cells)[action] < 0:
+    if a.predicted_cells[action] < 0:
         return True
-    return apply_simulated_update(a, h, row, s, action, borrowed(a.predicted_targets)[action])
+    return apply_simulated_update(a, h, row, s, action, a.predicted_targets[action])
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -236,8 +227,8 @@ def predicted_delta_q(a: Any, h: Any, row: int, leaf: int, s: int) -> np.ndarray
     """|δ| of eq. 3 for each action as the tree model would simulate it from I_R's state ``row`` now (0 where the
     leaf holds no sample of the action), in the scratch vector ``a.predicted_delta_q``; each action's target and
     s_{t+1} (-1 where nothing is known) in ``a.predicted_targets`` and ``a.predicted_cells``."""
-    out, targets, cells = borrowed(a.predicted_delta_q), borrowed(a.predicted_targets), borrowed(a.predicted_cells)
-    point, next_point, q = borrowed(a.recorded_states.rows)[row], borrowed(a.next_point), borrowed(a.q)
+    out, targets, cells = a.predicted_delta_q, a.predicted_targets, a.predicted_cells
+    point, next_point, q = a.recorded_states.rows[row], a.next_point, a.q
     for action in range(out.shape[0]):
         known, reward, terminal, s_next = simulated_next_cell(a, row, leaf, action)
         # the target and s_{t+1} kept for the update of the action eq. 13 picks (simulated_update_predicted)
@@ -254,17 +245,17 @@ def predicted_delta_q(a: Any, h: Any, row: int, leaf: int, s: int) -> np.ndarray
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def planning_action(a: Any, h: Any, row: int, leaf: int, s: int) -> int:
     """Algorithm 4, step 3: the planning action for I_R's state ``row`` (in ``leaf``, cell ``s``)."""
-    rng = borrowed(a.rng)
+    rng = a.rng
     if h.planning_action == RANDOM_ACTION:
         # tree-based Dyna-Q (ref. [27]): a uniformly random action
         return randint(rng, a.q.shape[1])
     # ERTS-Q: the action-selection function of eq. 13, with C counted per cell or per leaf
-    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else borrowed(a.delta_q)[s]
+    delta_q = predicted_delta_q(a, h, row, leaf, s) if h.delta_q == DELTA_Q_PREDICTED else a.delta_q[s]
     if h.counts_per_cell:
-        counts, count_row, first_col = borrowed(a.cell_plan_counts), s, 1
+        counts, count_row, first_col = a.cell_plan_counts, s, 1
         total = counts[s, 0]
     else:
-        counts, count_row, first_col = borrowed(a.tree.node_int), leaf, PLAN_COUNT_A
+        counts, count_row, first_col = a.tree.node_int, leaf, PLAN_COUNT_A
         total = counts[leaf, PLAN_COUNT]
     lam, nu = h.exploration_weight, h.unvisited_count
     return select_action(delta_q, counts, count_row, first_col, total, lam, nu, rng, h.relative_delta_q, h.log1p)

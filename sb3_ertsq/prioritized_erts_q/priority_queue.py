@@ -17,7 +17,6 @@ import numba as nb
 import numpy as np
 from numba.experimental import structref
 
-from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.structs import StructType, define_struct
 
 SIZE = 0
@@ -82,13 +81,7 @@ def _sift_down(keys: np.ndarray, priorities: np.ndarray, position: np.ndarray, s
 @nb.njit(cache=True)
 def heap_push(queue: Any, key: int, priority: float) -> None:
     """Insert ``key`` with ``priority``; a key already queued keeps the larger of its two priorities."""
-    # borrowed (sb3_ertsq.core.borrow): a push or pop per queued pair
-    keys, priorities, position, meta = (
-        borrowed(queue.keys),
-        borrowed(queue.priorities),
-        borrowed(queue.position),
-        borrowed(queue.meta),
-    )
+    keys, priorities, position, meta = queue.keys, queue.priorities, queue.position, queue.meta
     i = position[key]
     if i >= 0:
         if priority > priorities[i]:
@@ -106,13 +99,7 @@ def heap_push(queue: Any, key: int, priority: float) -> None:
 @nb.njit(cache=True)
 def heap_pop(queue: Any) -> tuple[int, float]:
     """Remove and return (key, priority) of the largest priority; (-1, 0.0) when the heap is empty."""
-    # borrowed (sb3_ertsq.core.borrow): a push or pop per queued pair
-    keys, priorities, position, meta = (
-        borrowed(queue.keys),
-        borrowed(queue.priorities),
-        borrowed(queue.position),
-        borrowed(queue.meta),
-    )
+    keys, priorities, position, meta = queue.keys, queue.priorities, queue.position, queue.meta
     size = meta[SIZE]
     if size == 0:
         return -1, 0.0

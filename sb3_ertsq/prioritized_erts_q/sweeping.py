@@ -76,13 +76,13 @@ define_step_struct(
 @nb.njit(cache=True, error_model="numpy")
 def queue_pair(a: Any, key: int, priority: float) -> None:
     heap_push(a.queue, key, priority)
-    borrowed(a.sweep_stats)[SWEEP_PUSHES] += 1
+    a.sweep_stats[SWEEP_PUSHES] += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
 def file_predecessor(a: Any, cell: int, key: int) -> None:
     """(row, action) ``key`` led into ``cell``: keep it among the cell's newest ``predecessors.shape[1]``."""
-    predecessors, counts = borrowed(a.predecessors), borrowed(a.predecessor_count)
+    predecessors, counts = a.predecessors, a.predecessor_count
     slots = predecessors.shape[1]
     filled = min(counts[cell], slots)
     for j in range(filled):
@@ -96,13 +96,7 @@ def file_predecessor(a: Any, cell: int, key: int) -> None:
 def queue_predecessors(a: Any, h: Any, s: int) -> None:
     """Queue the filed predecessors of cell ``s`` that the tree still predicts to lead into s, by the size of the
     update the prediction would make now (when above θ)."""
-    # borrowed (sb3_ertsq.core.borrow): read for every filed predecessor of every swept cell
-    q, rows, next_point, predecessors = (
-        borrowed(a.q),
-        borrowed(a.recorded_states.rows),
-        borrowed(a.next_point),
-        borrowed(a.predecessors),
-    )
+    q, rows, next_point, predecessors = a.q, a.recorded_states.rows, a.next_point, a.predecessors
     n_actions = q.shape[1]
     n_rows = a.recorded_states.meta[STORED_STATES]
     filled = min(a.predecessor_count[s], predecessors.shape[1])

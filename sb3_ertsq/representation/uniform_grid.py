@@ -18,7 +18,6 @@ from gymnasium import spaces
 from numba.core.extending import overload
 from numba.experimental import structref
 
-from sb3_ertsq.core.borrow import borrowed
 from sb3_ertsq.core.structs import StructType, define_struct, make_struct
 from sb3_ertsq.representation.base import (
     Representation,
@@ -77,8 +76,7 @@ def _grid_row_of(representation: Any, point: Any) -> Any:
         return None
 
     def impl(representation: Any, point: Any) -> int:
-        # borrowed (sb3_ertsq.core.borrow): called A + 1 times per planning update, counting references cost more
-        return cell_of(point, borrowed(representation.low), borrowed(representation.high), borrowed(representation.bins))
+        return cell_of(point, representation.low, representation.high, representation.bins)
 
     return impl
 
