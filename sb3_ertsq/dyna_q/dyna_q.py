@@ -57,7 +57,7 @@ class DynaQArrays(structref.StructRefProxy):
 define_step_struct(DynaQArrays, DynaQArraysType, ("model",))
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def model_backup(q: np.ndarray, model: Any, s: int, a: int, learning_rate: float, gamma: float) -> float:
     """Algorithm 1 steps 7-8 for an observed (s, a): the eq. 3 update of ``q`` from Model(s, a); returns the TD error."""
     transitions = model.transitions

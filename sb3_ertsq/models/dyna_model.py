@@ -80,7 +80,7 @@ def model_update(model: Any, s: int, a: int, s_next: int, reward: float, termina
     return new_pair
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def model_sample(model: Any, rng: np.ndarray) -> tuple[int, int]:
     """Algorithm 1 steps 5-6: a uniform observed state, then a uniform action taken there (two draws from ``rng``).
 
